@@ -1,0 +1,63 @@
+"""Analytic distances between the arm's capsules and upright cylindrical obstacles.
+
+Batched torch, no Python loops over envs. PhysX computes the same separations for its
+contacts; a test checks the two agree (collision flag vs ``d_obs``).
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def cylinder_sdf(p: torch.Tensor, centre: torch.Tensor, radius: float, half_height: float) -> torch.Tensor:
+    """Signed distance from points ``p`` (..., 3) to upright cylinders ``centre`` (..., 3).
+
+    Negative inside. The exact SDF of a finite cylinder: radial and vertical excess
+    combined, so rims and flat caps are handled, not only the curved side.
+    """
+    rel = p - centre
+    dr = torch.linalg.vector_norm(rel[..., :2], dim=-1) - radius
+    dz = rel[..., 2].abs() - half_height
+    outside = torch.sqrt(dr.clamp_min(0.0) ** 2 + dz.clamp_min(0.0) ** 2)
+    inside = torch.maximum(dr, dz).clamp_max(0.0)
+    return outside + inside
+
+
+# Two rounds of sampling: the SDF is convex along a segment (a convex set's distance
+# function is convex), so the finest sample's neighbourhood brackets the minimum. 33
+# then 17 samples put the sample spacing under 3 mm on the 0.73 m upper arm; near a
+# smooth minimum the error is second order (well under 0.1 mm).
+_ROUNDS = ((33, None), (17, 1.0 / 32))
+
+
+def segment_cylinder_distance(
+    seg: torch.Tensor, centre: torch.Tensor, radius: float, half_height: float
+) -> torch.Tensor:
+    """Signed distance between segments and upright cylinders.
+
+    seg: (N, C, 2, 3) segment endpoints; centre: (N, M, 3) cylinder centres.
+    Returns (N, C, M): min over each segment of the cylinder SDF.
+    """
+    a = seg[:, :, None, 0, :]  # (N, C, 1, 3)
+    ab = seg[:, :, None, 1, :] - a
+    cen = centre[:, None, :, None, :]  # (N, 1, M, 1, 3)
+    lo = torch.zeros(seg.shape[0], seg.shape[1], centre.shape[1], 1, dtype=seg.dtype, device=seg.device)
+    best = None
+    for k, half_width in _ROUNDS:
+        u = torch.linspace(0.0, 1.0, k, dtype=seg.dtype, device=seg.device)
+        if half_width is None:
+            t = u.expand(*lo.shape[:-1], k)
+        else:
+            t = (lo - half_width + 2 * half_width * u).clamp(0.0, 1.0)
+        pts = a[..., None, :] + t[..., None] * ab[..., None, :]  # (N, C, M, k, 3)
+        d = cylinder_sdf(pts, cen, radius, half_height)
+        best, idx = d.min(dim=-1)
+        lo = torch.gather(t, -1, idx[..., None])
+    return best
+
+
+def arm_obstacle_distance(
+    seg: torch.Tensor, seg_radii: torch.Tensor, centre: torch.Tensor, radius: float, half_height: float
+) -> torch.Tensor:
+    """Signed surface distance of capsules to cylinders: (N, C, M). Negative = penetration."""
+    return segment_cylinder_distance(seg, centre, radius, half_height) - seg_radii[None, :, None]
