@@ -9,6 +9,7 @@ dt: 0.05                       # control period (s); physics runs at sim_freq
 sim_freq: 100
 a_max: 1.0                     # rad/s per joint
 max_episode_steps: 100         # truncation (counts as failure)
+train_episodes: 10000           # the paper's training budget (SPEC §4); the trainer's default `episodes`
 
 # Switches: the four variants are combinations of the first two.
 guidance: true                 # IK-guided execution (paper eqs. 15-17)

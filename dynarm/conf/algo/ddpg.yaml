@@ -1,0 +1,11 @@
+# DDPG hyper-parameters (the paper gives none): CleanRL defaults.
+# See dynarm/algos/ddpg.py for what each one does.
+name: ddpg
+hidden: [256, 256]
+actor_lr: 3.0e-4
+critic_lr: 3.0e-4
+gamma: 0.99
+tau: 0.005
+batch_size: 256
+exploration_noise: 0.1    # Gaussian, in action units (actions in [-1, 1])
+policy_frequency: 1

@@ -1,0 +1,377 @@
+"""Every run is a dataset: the MCAP writer the trainer and the evaluator use (SPEC §6).
+
+One :class:`RunRecorder` per split (``train`` or ``eval``) writes
+``<mcap_dir>/<split>-<index:05d>.mcap``; :meth:`RunRecorder.rotate` starts the next index
+(the trainer rotates at checkpoints, so a file is never longer than one checkpoint period).
+
+File format (see ``docs/data.md`` for every field and its unit):
+
+* zstd-compressed chunks, JSON messages, one jsonschema per message type, registered as
+  ``dynarm.Step`` (topic ``/{split}/step``), ``dynarm.Episode`` (``/{split}/episode``) and
+  ``dynarm.TrainMetrics`` (``/train/metrics``). The stock ``mcap`` reader decodes
+  everything with ``json.loads``; nothing dynarm-specific is needed to read a file.
+* MCAP metadata ``config`` = ``{"json": <the run's resolved config as JSON>}`` and
+  ``run`` = ``{"split", "file_index", "format_version"}`` in every file, so one file on its
+  own says what produced it.
+* ``log_time`` = ``publish_time`` = wall-clock nanoseconds (``time.time_ns()``) when the
+  message was handed to the writer, forced strictly increasing within a recorder (also
+  across :meth:`rotate`). Steps of one episode are written together when the episode ends,
+  so their log times are write times, not the times the steps happened: use ``step`` and
+  ``sim_time`` for that. Wall clock was chosen over an (episode, step) counter because
+  training metrics interleave with episodes and several envs finish episodes out of order.
+* Crash safety: :meth:`write_episode` writes the episode's steps and its summary and then
+  closes the chunk (``Writer.flush()``) and flushes the file, so a ``kill -9`` loses only
+  episodes not yet passed to it. Training metrics are batched until the next episode (or
+  :meth:`rotate` / :meth:`close`). A crashed file has no summary/footer; ``tools.load``
+  recovers it with ``mcap.stream_reader.StreamReader``. No fsync: this protects against a
+  killed process, not against losing power.
+* Non-finite floats (NaN, ±inf) are written as JSON ``null`` (JSON has no NaN).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.records import Metadata
+from mcap.writer import CompressionType, Writer
+
+__all__ = [
+    "SPLITS",
+    "STEP_FIELDS",
+    "EPISODE_FIELDS",
+    "METRICS_FIELDS",
+    "SCHEMA_NAMES",
+    "FORMAT_VERSION",
+    "RunRecorder",
+    "read_config",
+    "step_topic",
+    "episode_topic",
+    "METRICS_TOPIC",
+    "json_schema",
+]
+
+FORMAT_VERSION = "1"
+SPLITS = ("train", "eval")
+METRICS_TOPIC = "/train/metrics"
+
+
+def step_topic(split: str) -> str:
+    return f"/{split}/step"
+
+
+def episode_topic(split: str) -> str:
+    return f"/{split}/episode"
+
+
+# name: (kind, shape, unit, description). kind: int | float | bool | vec.
+# The one description of the data: the JSON schemas, the loader's polars schema and
+# docs/data.md are all derived from these tables.
+STEP_FIELDS: dict[str, tuple[str, tuple[int, ...], str, str]] = {
+    "env": ("int", (), "", "index of the vectorised env that ran the episode"),
+    "episode": ("int", (), "", "global training-episode id (train) or evaluation trial index (eval)"),
+    "step": ("int", (), "", "0-based control step within the episode"),
+    "sim_time": ("float", (), "s", "simulated time at the end of the step"),
+    "scenario": ("int", (), "", "evaluation scenario id; -1 in training"),
+    "q": ("vec", (6,), "rad", "joint positions before the step"),
+    "q_next": ("vec", (6,), "rad", "joint positions after the step"),
+    "action": ("vec", (6,), "", "policy output a_t in [-1, 1] (scaled by a_max to rad/s)"),
+    "qdot_inv": ("vec", (6,), "rad/s", "damped-least-squares IK joint velocity toward the target"),
+    "qdot": ("vec", (6,), "rad/s", "joint velocity executed, (q_next - q) / dt"),
+    "ee_pos": ("vec", (3,), "m", "end-effector (torch tip) position after the step, world frame"),
+    "target_pos": ("vec", (3,), "m", "target position, world frame"),
+    "obstacle_pos": ("vec", (2, 3), "m", "centres of the two cylinders after the step"),
+    "obstacle_vel": ("vec", (2, 3), "m/s", "velocities of the two cylinders"),
+    "d_tar": ("float", (), "m", "distance end effector to target after the step"),
+    "d_obs": ("float", (), "m", "smallest distance arm geometry to obstacle surfaces after the step"),
+    "collision": ("bool", (), "", "any arm link touches an obstacle or the table (physics contacts)"),
+    "R_target": ("float", (), "", "approach reward term"),
+    "R_avoid": ("float", (), "", "obstacle-distance penalty term"),
+    "R_done": ("float", (), "", "terminal term: +30 success, -15 collision, else 0"),
+    "R_energy": ("float", (), "", "energy penalty term, -sum tanh(qdot^2)"),
+    "R_t": ("float", (), "", "R_target + R_avoid + R_done"),
+    "reward": ("float", (), "", "reward given to the learner (beta blend or R_t, per variant)"),
+    "beta": ("float", (), "", "adaptive-reward weight beta in [0, 1]"),
+    "rate": ("float", (), "", "exploration-guidance rate in [0, 1] (1 = policy only)"),
+    "terminated": ("bool", (), "", "episode ended by success or collision at this step"),
+    "truncated": ("bool", (), "", "episode cut at the step limit at this step"),
+}
+
+EPISODE_FIELDS: dict[str, tuple[str, tuple[int, ...], str, str]] = {
+    "env": ("int", (), "", "index of the vectorised env"),
+    "episode": ("int", (), "", "global training-episode id (train) or evaluation trial index (eval)"),
+    "scenario": ("int", (), "", "evaluation scenario id; -1 in training"),
+    "return": ("float", (), "", "sum of `reward` over the episode"),
+    "length": ("int", (), "steps", "number of control steps"),
+    "success": ("bool", (), "", "target reached (d_tar < eta)"),
+    "collision": ("bool", (), "", "episode ended by a collision"),
+    "timeout": ("bool", (), "", "episode truncated at the step limit"),
+    "rate": ("float", (), "", "exploration-guidance rate used in the episode"),
+    "beta_mean": ("float", (), "", "mean of beta over the episode's steps"),
+    "d_obs_min": ("float", (), "m", "smallest d_obs in the episode"),
+    "wall_time": ("float", (), "s", "wall-clock seconds since the run started"),
+}
+
+METRICS_FIELDS: dict[str, tuple[str, tuple[int, ...], str, str]] = {
+    "episode": ("int", (), "", "completed training episodes at this point"),
+    "env_steps": ("int", (), "steps", "environment steps so far"),
+    "updates": ("int", (), "", "gradient updates so far"),
+    "critic_loss": ("float", (), "", "critic loss (mean over the logging period)"),
+    "actor_loss": ("float", (), "", "actor loss"),
+    "alpha": ("float", (), "", "SAC entropy temperature; null for DDPG"),
+    "alpha_loss": ("float", (), "", "SAC temperature loss; null for DDPG"),
+    "q_mean": ("float", (), "", "mean Q value of the sampled batch"),
+    "entropy": ("float", (), "nat", "policy entropy estimate; null where it does not apply"),
+    "updates_per_s": ("float", (), "1/s", "update throughput"),
+    "env_steps_per_s": ("float", (), "1/s", "environment-step throughput"),
+    "wall_time": ("float", (), "s", "wall-clock seconds since the run started"),
+}
+
+SCHEMA_NAMES = {"step": "dynarm.Step", "episode": "dynarm.Episode", "metrics": "dynarm.TrainMetrics"}
+_FIELDS = {"step": STEP_FIELDS, "episode": EPISODE_FIELDS, "metrics": METRICS_FIELDS}
+_TITLES = {
+    "step": "One control step of one episode",
+    "episode": "Summary of one finished episode",
+    "metrics": "Training metrics at one logging point",
+}
+
+
+def json_schema(kind: str) -> dict:
+    """The jsonschema (draft 2020-12) registered for message kind step|episode|metrics."""
+    fields = _FIELDS[kind]
+    props: dict[str, Any] = {}
+    for name, (typ, shape, unit, desc) in fields.items():
+        d = desc + (f" [{unit}]" if unit else "")
+        # Floats may be null: non-finite values, and metrics that do not apply (DDPG alpha).
+        if typ == "vec":
+            inner: dict[str, Any] = {"type": ["number", "null"]}
+            for n in reversed(shape):
+                inner = {"type": "array", "items": inner, "minItems": n, "maxItems": n}
+            props[name] = {**inner, "description": d}
+        else:
+            t = {"int": "integer", "float": ["number", "null"], "bool": "boolean"}[typ]
+            props[name] = {"type": t, "description": d}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": SCHEMA_NAMES[kind],
+        "description": _TITLES[kind],
+        "type": "object",
+        "properties": props,
+        "required": list(fields),
+    }
+
+
+def _jsonable(x: Any) -> Any:
+    # json.dumps fallback for numpy / torch values the trainer may hand over.
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if hasattr(x, "detach") and hasattr(x, "tolist"):  # torch.Tensor, without importing torch
+        return x.detach().cpu().tolist()
+    raise TypeError(f"cannot encode {type(x).__name__} as JSON")
+
+
+def _finite(x: Any) -> Any:
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
+
+
+def _normalise(msg: dict, kind: str, where: str) -> dict:
+    """Check a message against its field table and coerce values to plain JSON types."""
+    fields = _FIELDS[kind]
+    missing = [k for k in fields if k not in msg]
+    if missing:
+        raise ValueError(f"{where}: missing field(s) {', '.join(missing)} ({SCHEMA_NAMES[kind]})")
+    out = dict(msg)  # unknown extra fields are kept, encoded as they are
+    for name, (typ, shape, _, _) in fields.items():
+        v = msg[name]
+        if v is None:
+            if typ in ("float", "vec"):
+                continue
+            raise ValueError(f"{where}: field {name!r} is null ({typ} expected)")
+        try:
+            if typ == "vec":
+                a = np.asarray(_jsonable(v) if hasattr(v, "detach") else v, dtype=np.float64)
+                if a.shape != shape:
+                    raise ValueError(f"shape {a.shape}, expected {shape}")
+                out[name] = a.tolist()
+            elif typ == "float":
+                out[name] = float(v)
+            elif typ == "int":
+                if isinstance(v, float) and not v.is_integer():
+                    raise ValueError(f"{v!r} is not an integer")
+                out[name] = int(v)
+            else:
+                out[name] = bool(v)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{where}: field {name!r}: {e}") from None
+    return out
+
+
+def _encode(msg: dict) -> bytes:
+    try:
+        s = json.dumps(msg, default=_jsonable, allow_nan=False, separators=(",", ":"))
+    except ValueError:  # a NaN/inf somewhere: rare, so only then pay for the walk
+        s = json.dumps(_finite(msg), default=_jsonable, allow_nan=False, separators=(",", ":"))
+    return s.encode()
+
+
+class RunRecorder:
+    """Writes one split of a run to ``mcap_dir/{split}-{index:05d}.mcap`` (see module doc)."""
+
+    def __init__(self, mcap_dir: Path, split: str, config: dict, start_index: int = 0):
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        if int(start_index) < 0:
+            raise ValueError(f"start_index must be >= 0, got {start_index}")
+        self.mcap_dir = Path(mcap_dir)
+        self.split = split
+        try:
+            self._config_json = json.dumps(config, default=_jsonable, sort_keys=True)
+        except TypeError as e:
+            raise ValueError(f"config is not JSON-serialisable: {e}") from None
+        self._index = int(start_index)
+        self._last_ns = 0
+        self._pending_metrics = False
+        self._closed = False
+        self.mcap_dir.mkdir(parents=True, exist_ok=True)
+        self._open(self._index)
+
+    # -- file handling -------------------------------------------------------------------
+    def path_for(self, index: int) -> Path:
+        return self.mcap_dir / f"{self.split}-{index:05d}.mcap"
+
+    @property
+    def path(self) -> Path:
+        """The file being written now."""
+        return self.path_for(self._index)
+
+    @property
+    def file_index(self) -> int:
+        return self._index
+
+    def _open(self, index: int) -> None:
+        path = self.path_for(index)
+        try:
+            # "x": never overwrite a dataset already written.
+            self._file = open(path, "xb")
+        except FileExistsError:
+            raise FileExistsError(
+                f"{path} already exists; refusing to overwrite recorded data "
+                f"(resume with start_index past the last file, or write to a new run directory)"
+            ) from None
+        w = Writer(self._file, compression=CompressionType.ZSTD)
+        w.start(profile="", library="dynarm.recording")
+        w.add_metadata("config", {"json": self._config_json})
+        w.add_metadata("run", {"split": self.split, "file_index": str(index), "format_version": FORMAT_VERSION})
+        ids = {}
+        for kind in ("step", "episode") + (("metrics",) if self.split == "train" else ()):
+            ids[kind] = w.register_schema(
+                SCHEMA_NAMES[kind], "jsonschema", json.dumps(json_schema(kind)).encode()
+            )
+        self._ch_step = w.register_channel(step_topic(self.split), "json", ids["step"])
+        self._ch_episode = w.register_channel(episode_topic(self.split), "json", ids["episode"])
+        self._ch_metrics = w.register_channel(METRICS_TOPIC, "json", ids["metrics"]) if "metrics" in ids else None
+        self._writer = w
+        self._file.flush()  # header + metadata on disk at once: a crashed file still says what it is
+
+    def _finish(self) -> None:
+        self._writer.finish()
+        self._file.flush()
+        self._file.close()
+        self._pending_metrics = False
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"RunRecorder for {self.mcap_dir} ({self.split}) is closed")
+
+    def _now(self) -> int:
+        t = time.time_ns()
+        self._last_ns = t if t > self._last_ns else self._last_ns + 1
+        return self._last_ns
+
+    def _add(self, channel: int, data: bytes) -> None:
+        t = self._now()
+        self._writer.add_message(channel_id=channel, log_time=t, publish_time=t, data=data)
+
+    # -- public API ----------------------------------------------------------------------
+    def write_episode(self, steps: list[dict], summary: dict) -> None:
+        """Write one finished episode's steps, then its summary; then flush to disk."""
+        self._check_open()
+        # Validate everything before writing anything, so a bad episode leaves no partial trace.
+        ep = summary.get("episode", "?") if isinstance(summary, dict) else "?"
+        payloads = [_encode(_normalise(s, "step", f"episode {ep} step {i}")) for i, s in enumerate(steps)]
+        summary_payload = _encode(_normalise(summary, "episode", f"episode {ep} summary"))
+        for p in payloads:
+            self._add(self._ch_step, p)
+        self._add(self._ch_episode, summary_payload)
+        self._writer.flush()  # closes the chunk and flushes the file object
+        self._pending_metrics = False
+
+    def write_metrics(self, metrics: dict) -> None:
+        """Write one training-metrics record (train split only); on disk at the next episode."""
+        self._check_open()
+        if self._ch_metrics is None:
+            raise ValueError(f"training metrics go to the train split, this recorder writes {self.split!r}")
+        self._add(self._ch_metrics, _encode(_normalise(metrics, "metrics", "metrics")))
+        self._pending_metrics = True
+
+    def flush(self) -> None:
+        """Put everything written so far on disk (closes the current chunk)."""
+        self._check_open()
+        self._writer.flush()
+        self._pending_metrics = False
+
+    def rotate(self) -> int:
+        """Finish the current file and open the next index; returns the new index."""
+        self._check_open()
+        self._finish()
+        self._index += 1
+        self._open(self._index)
+        return self._index
+
+    def close(self) -> None:
+        """Finish the current file (valid even if empty). Safe to call twice."""
+        if self._closed:
+            return
+        self._finish()
+        self._closed = True
+
+    def __enter__(self) -> "RunRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_config(mcap_path: Path | str) -> dict:
+    """The run config stored in an MCAP file's ``config`` metadata (works on crashed files)."""
+    path = Path(mcap_path)
+    with open(path, "rb") as f:
+        try:
+            for m in make_reader(f).iter_metadata():
+                if m.name == "config":
+                    return json.loads(m.metadata["json"])
+        except Exception:
+            # No footer/summary (a crashed file): the metadata record sits right after the
+            # header, so a sequential read finds it at once.
+            f.seek(0)
+            try:
+                for rec in StreamReader(f).records:
+                    if isinstance(rec, Metadata) and rec.name == "config":
+                        return json.loads(rec.metadata["json"])
+            except Exception as e:
+                raise ValueError(f"{path}: cannot read MCAP metadata ({type(e).__name__}: {e})") from None
+    raise KeyError(f"{path}: no 'config' metadata in this MCAP file")

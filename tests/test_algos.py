@@ -1,0 +1,363 @@
+"""Tests for dynarm.algos: replay buffer, SAC, DDPG (CPU, a few seconds each)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from dynarm.algos import DDPG, SAC, DDPGConfig, ReplayBuffer, SACConfig, make_algo
+
+torch.set_num_threads(1)  # small nets: one thread is about as fast and keeps timings steady
+
+ALGOS = ["sac", "ddpg"]
+SMALL = {"hidden": (32, 32), "batch_size": 32}  # for tests that do not measure learning
+OBS_DIM, ACT_DIM = 12, 6
+
+
+def random_batch(n: int, g: torch.Generator, obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM) -> dict[str, torch.Tensor]:
+    return {
+        "obs": torch.randn(n, obs_dim, generator=g),
+        "action": torch.rand(n, act_dim, generator=g) * 2 - 1,
+        "reward": torch.randn(n, generator=g),
+        "next_obs": torch.randn(n, obs_dim, generator=g),
+        "terminated": (torch.rand(n, generator=g) < 0.2).float(),
+    }
+
+
+def params_equal(a: torch.nn.Module, b: torch.nn.Module) -> bool:
+    return all(torch.equal(p, q) for p, q in zip(a.state_dict().values(), b.state_dict().values()))
+
+
+def metrics_equal(m1: dict[str, float], m2: dict[str, float]) -> bool:
+    return m1.keys() == m2.keys() and all((math.isnan(m1[k]) and math.isnan(m2[k])) or m1[k] == m2[k] for k in m1)
+
+
+# ----------------------------------------------------------------------------- buffer
+
+
+def test_buffer_add_wraparound_and_oversized_batch():
+    buf = ReplayBuffer(5, obs_dim=2, act_dim=1)
+    ids = torch.arange(7, dtype=torch.float32)
+
+    def add(lo, hi):
+        x = ids[lo:hi]
+        buf.add(torch.stack([x, -x], 1), x[:, None], x, torch.stack([x + 0.5, x], 1), x.remainder(2) == 0)
+
+    add(0, 3)
+    assert len(buf) == 3 and buf.ptr == 3
+    add(3, 7)  # 4 more into 2 free slots: wraps, overwrites ids 0 and 1
+    assert len(buf) == 5 and buf.ptr == 2
+    assert buf.reward.tolist() == [5, 6, 2, 3, 4]
+    assert buf.obs[:, 1].tolist() == [-5, -6, -2, -3, -4]
+    assert buf.terminated.dtype == torch.float32 and buf.terminated.tolist() == [0, 1, 1, 0, 1]
+
+    # A batch larger than the capacity keeps its newest rows, in ring order.
+    big = ReplayBuffer(5, obs_dim=2, act_dim=1)
+    big.add(torch.zeros(3, 2), torch.zeros(3, 1), torch.zeros(3), torch.zeros(3, 2), torch.zeros(3))
+    x = torch.arange(10, 17, dtype=torch.float32)
+    big.add(torch.zeros(7, 2), torch.zeros(7, 1), x, torch.zeros(7, 2), torch.zeros(7))
+    assert len(big) == 5 and big.ptr == (3 + 7) % 5
+    assert sorted(big.reward.tolist()) == [12, 13, 14, 15, 16]
+    assert big.reward[big.ptr - 1].item() == 16  # the newest row sits just before ptr
+
+
+def test_buffer_sample_rows_consistent_and_only_valid():
+    buf = ReplayBuffer(100, obs_dim=3, act_dim=2)
+    x = torch.arange(40, dtype=torch.float32)  # row id encoded in every field
+    buf.add(x[:, None].repeat(1, 3), x[:, None].repeat(1, 2), x, x[:, None].repeat(1, 3) + 1000, x.remainder(3) == 0)
+    g = torch.Generator().manual_seed(0)
+    s = buf.sample(4000, g)
+    assert set(s) == {"obs", "action", "reward", "next_obs", "terminated"}
+    assert s["obs"].shape == (4000, 3) and s["action"].shape == (4000, 2) and s["reward"].shape == (4000,)
+    assert s["terminated"].dtype == torch.float32
+    rid = s["reward"]
+    assert torch.equal(s["obs"], rid[:, None].expand(-1, 3))
+    assert torch.equal(s["action"], rid[:, None].expand(-1, 2))
+    assert torch.equal(s["next_obs"], rid[:, None].expand(-1, 3) + 1000)
+    assert torch.equal(s["terminated"], (rid.remainder(3) == 0).float())
+    assert set(rid.long().tolist()) == set(range(40))  # unfilled rows (40..99) never drawn, all filled ones are
+    # same generator seed -> same sample
+    s2 = buf.sample(4000, torch.Generator().manual_seed(0))
+    assert all(torch.equal(s[k], s2[k]) for k in s)
+
+
+@pytest.mark.parametrize("n_added", [7, 23])  # partly filled, and wrapped around
+def test_buffer_state_dict_round_trip(tmp_path, n_added):
+    g = torch.Generator().manual_seed(1)
+    buf = ReplayBuffer(16, OBS_DIM, ACT_DIM)
+    for _ in range(n_added):
+        b = random_batch(1, g)
+        buf.add(b["obs"], b["action"], b["reward"], b["next_obs"], b["terminated"].bool())
+    torch.save(buf.state_dict(), tmp_path / "buf.pt")
+    sd = torch.load(tmp_path / "buf.pt", weights_only=True)
+    assert sd["obs"].shape[0] == min(n_added, 16)  # only the filled part is stored
+    buf2 = ReplayBuffer(16, OBS_DIM, ACT_DIM)
+    buf2.load_state_dict(sd)
+    assert len(buf2) == len(buf) and buf2.ptr == buf.ptr
+    # identical future: same adds and same samples
+    b = random_batch(3, g)
+    for bb in (buf, buf2):
+        bb.add(b["obs"], b["action"], b["reward"], b["next_obs"], b["terminated"])
+    s1, s2 = buf.sample(64, torch.Generator().manual_seed(5)), buf2.sample(64, torch.Generator().manual_seed(5))
+    assert all(torch.equal(s1[k], s2[k]) for k in s1)
+    with pytest.raises(ValueError, match="capacity"):
+        ReplayBuffer(17, OBS_DIM, ACT_DIM).load_state_dict(sd)
+
+
+# ----------------------------------------------------------------------------- construction
+
+
+def test_make_algo_types_defaults_and_bad_keys():
+    sac = make_algo("sac", OBS_DIM, ACT_DIM, {}, "cpu", 0)
+    ddpg = make_algo("ddpg", OBS_DIM, ACT_DIM, None, "cpu", 0)
+    assert isinstance(sac, SAC) and isinstance(ddpg, DDPG)
+    assert sac.cfg == SACConfig() and ddpg.cfg == DDPGConfig()
+    assert sac.target_entropy == -ACT_DIM and sac.alpha == pytest.approx(SACConfig().init_alpha)
+    # YAML-ish values: list widths and "3e-4" strings are normalised
+    a = make_algo("sac", OBS_DIM, ACT_DIM, {"hidden": [64, 32], "actor_lr": "1e-3", "target_entropy": -3}, "cpu", 0)
+    assert a.cfg.hidden == (64, 32) and a.cfg.actor_lr == 1e-3 and a.target_entropy == -3.0
+    with pytest.raises(ValueError, match="'actor_learning_rate'"):
+        make_algo("sac", OBS_DIM, ACT_DIM, {"actor_learning_rate": 1e-3}, "cpu", 0)
+    with pytest.raises(ValueError, match="'init_alpha'"):  # a SAC key is unknown to DDPG
+        make_algo("ddpg", OBS_DIM, ACT_DIM, {"init_alpha": 0.2}, "cpu", 0)
+    with pytest.raises(ValueError, match="td3"):
+        make_algo("td3", OBS_DIM, ACT_DIM, {}, "cpu", 0)
+
+
+@pytest.mark.parametrize("name", ALGOS)
+def test_construction_leaves_global_rng_alone(name):
+    before = torch.get_rng_state()
+    make_algo(name, OBS_DIM, ACT_DIM, SMALL, "cpu", 3)
+    assert torch.equal(before, torch.get_rng_state())
+
+
+# ----------------------------------------------------------------------------- acting
+
+
+@pytest.mark.parametrize("name", ALGOS)
+def test_act_shapes_bounds_and_no_grad(name):
+    algo = make_algo(name, OBS_DIM, ACT_DIM, SMALL, "cpu", 0)
+    obs = 50 * torch.randn(64, OBS_DIM, generator=torch.Generator().manual_seed(0))  # large: saturates tanh
+    for det in (False, True):
+        a = algo.act(obs, deterministic=det)
+        assert a.shape == (64, ACT_DIM) and a.dtype == torch.float32 and not a.requires_grad
+        assert a.abs().max() <= 1.0
+    assert algo.act(obs[:1].double()).shape == (1, ACT_DIM)  # dtype is converted
+
+
+def test_sac_deterministic_act_is_tanh_mean():
+    algo = make_algo("sac", OBS_DIM, ACT_DIM, SMALL, "cpu", 0)
+    obs = torch.randn(16, OBS_DIM)
+    state = algo.generator.get_state()
+    a = algo.act(obs, deterministic=True)
+    with torch.no_grad():
+        assert torch.equal(a, torch.tanh(algo.actor(obs)[0]))
+    assert torch.equal(state, algo.generator.get_state())  # deterministic acting draws no noise
+    s1, s2 = algo.act(obs), algo.act(obs)
+    assert not torch.equal(s1, a) and not torch.equal(s1, s2)  # stochastic: fresh noise each call
+
+
+def test_ddpg_deterministic_act_and_noise_scale():
+    algo = make_algo("ddpg", OBS_DIM, ACT_DIM, SMALL, "cpu", 0)
+    obs = 0.1 * torch.randn(4000, OBS_DIM)
+    det = algo.act(obs, deterministic=True)
+    with torch.no_grad():
+        assert torch.equal(det, algo.actor(obs))
+    noise = algo.act(obs) - det
+    inside = det.abs() < 0.5  # far from the clip, the noise is the plain Gaussian
+    assert noise[inside].std().item() == pytest.approx(0.1, rel=0.05)
+    assert noise[inside].mean().abs().item() < 0.01
+
+
+# ----------------------------------------------------------------------------- determinism
+
+
+def run_steps(algo, buf, g, n):
+    """A miniature training loop: act on random obs, store, update. Returns everything it saw."""
+    actions, metrics = [], []
+    for _ in range(n):
+        obs = torch.randn(8, algo.obs_dim, generator=g)
+        a = algo.act(obs)
+        buf.add(obs, a, -a.pow(2).sum(-1), obs.roll(1, 0), torch.rand(8, generator=g) < 0.1)
+        metrics.append(algo.update(buf.sample(algo.cfg.batch_size, g)))
+        actions.append(a)
+    return torch.stack(actions), metrics
+
+
+@pytest.mark.parametrize("name", ALGOS)
+def test_same_seed_identical_different_seed_differs(name):
+    runs = []
+    for seed in (7, 7, 8):
+        algo = make_algo(name, OBS_DIM, ACT_DIM, SMALL, "cpu", seed)
+        buf = ReplayBuffer(1000, OBS_DIM, ACT_DIM)
+        runs.append((algo, *run_steps(algo, buf, torch.Generator().manual_seed(0), 15)))
+    (a1, act1, m1), (a2, act2, m2), (a3, act3, _) = runs
+    assert torch.equal(act1, act2) and all(metrics_equal(x, y) for x, y in zip(m1, m2))
+    assert params_equal(a1.actor, a2.actor)
+    assert not torch.equal(act1, act3) and not params_equal(a1.actor, a3.actor)
+
+
+@pytest.mark.parametrize("name", ALGOS)
+def test_update_metric_names(name):
+    algo = make_algo(name, OBS_DIM, ACT_DIM, {**SMALL, "policy_frequency": 2}, "cpu", 0)
+    g = torch.Generator().manual_seed(0)
+    m0, m1 = algo.update(random_batch(32, g)), algo.update(random_batch(32, g))
+    keys = {"critic_loss", "actor_loss", "alpha", "alpha_loss", "q_mean", "entropy"}
+    assert m0.keys() == m1.keys() == keys and all(type(v) is float for v in m0.values())
+    assert not math.isnan(m0["actor_loss"]) and math.isnan(m1["actor_loss"])  # actor only every 2nd update
+    assert not math.isnan(m1["critic_loss"]) and not math.isnan(m1["q_mean"])
+    if name == "sac":
+        assert not math.isnan(m0["entropy"]) and not math.isnan(m0["alpha_loss"]) and m1["alpha"] > 0
+    else:
+        assert all(math.isnan(m0[k]) for k in ("alpha", "alpha_loss", "entropy"))
+    assert algo.num_updates == 2
+
+
+@pytest.mark.parametrize("name", ALGOS)
+def test_save_load_resume_is_bit_identical(tmp_path, name):
+    # policy_frequency=2 and an odd save point: the update counter must be restored too.
+    cfg = {**SMALL, "policy_frequency": 2}
+    algo = make_algo(name, OBS_DIM, ACT_DIM, cfg, "cpu", 11)
+    buf = ReplayBuffer(200, OBS_DIM, ACT_DIM)
+    g = torch.Generator().manual_seed(0)
+    run_steps(algo, buf, g, 13)
+    torch.save({"algo": algo.state_dict(), "buf": buf.state_dict(), "g": g.get_state()}, tmp_path / "ckpt.pt")
+    act_a, met_a = run_steps(algo, buf, g, 12)  # uninterrupted
+
+    ckpt = torch.load(tmp_path / "ckpt.pt", weights_only=True)
+    algo2 = make_algo(name, OBS_DIM, ACT_DIM, cfg, "cpu", 999)  # another seed: all state must come from the file
+    algo2.load_state_dict(ckpt["algo"])
+    buf2 = ReplayBuffer(200, OBS_DIM, ACT_DIM)
+    buf2.load_state_dict(ckpt["buf"])
+    g2 = torch.Generator()
+    g2.set_state(ckpt["g"])
+    act_b, met_b = run_steps(algo2, buf2, g2, 12)  # resumed
+
+    assert torch.equal(act_a, act_b)
+    assert all(metrics_equal(x, y) for x, y in zip(met_a, met_b))
+    sd_a, sd_b = algo.state_dict(), algo2.state_dict()
+    nets = ["actor", "qf1", "qf2", "qf1_target", "qf2_target"] if name == "sac" else ["actor", "qf", "actor_target", "qf_target"]
+    for k in nets:
+        assert params_equal(getattr(algo, k), getattr(algo2, k)), k
+    assert torch.equal(sd_a["generator"], sd_b["generator"]) and sd_a["num_updates"] == sd_b["num_updates"] == 25
+    if name == "sac":
+        assert torch.equal(sd_a["log_alpha"], sd_b["log_alpha"])
+
+
+# ----------------------------------------------------------------------------- bootstrapping
+
+
+def constant_q(net: torch.nn.Module, value: float) -> None:
+    """Make a Q network output `value` for every input (zero weights, last bias = value)."""
+    with torch.no_grad():
+        for p in net.parameters():
+            p.zero_()
+        net.net[-1].bias.fill_(value)
+
+
+def tiny_batch():
+    # row 0: terminated -> target = r; row 1: not terminated (e.g. truncated) -> bootstrap
+    return {
+        "obs": torch.zeros(2, 3),
+        "action": torch.zeros(2, 1),
+        "reward": torch.tensor([1.0, 0.5]),
+        "next_obs": torch.ones(2, 3),
+        "terminated": torch.tensor([True, False]),  # bool accepted, used as float
+    }
+
+
+def test_ddpg_critic_target_bootstraps_on_terminated_only():
+    algo = make_algo("ddpg", 3, 1, {"hidden": (8,), "gamma": 0.9}, "cpu", 0)
+    constant_q(algo.qf, 2.0)  # Q(s, a) = 2
+    constant_q(algo.qf_target, 10.0)  # Q'(s', mu'(s')) = 10
+    m = algo.update(tiny_batch())
+    target = torch.tensor([1.0, 0.5 + 0.9 * 10.0])  # = [1.0, 9.5]
+    expected = ((2.0 - target) ** 2).mean().item()  # (1 + 56.25) / 2
+    assert m["critic_loss"] == pytest.approx(expected, rel=1e-6)
+    assert m["q_mean"] == pytest.approx(2.0)
+    bootstrapped_both = ((2.0 - torch.tensor([1.0 + 9.0, 9.5])) ** 2).mean().item()
+    assert abs(m["critic_loss"] - bootstrapped_both) > 1.0  # the test can tell the difference
+
+
+def test_sac_critic_target_bootstraps_on_terminated_only():
+    algo = make_algo("sac", 3, 1, {"hidden": (8,), "gamma": 0.9, "init_alpha": 0.5}, "cpu", 0)
+    for net in (algo.qf1, algo.qf2):
+        constant_q(net, 2.0)
+    constant_q(algo.qf1_target, 10.0)
+    constant_q(algo.qf2_target, 12.0)  # the min of the twins (10) must be used
+    batch = tiny_batch()
+    # The soft target needs log pi(a'|s'): replay the agent's own noise stream.
+    g = torch.Generator()
+    g.set_state(algo.generator.get_state())
+    with torch.no_grad():
+        _, next_log_pi = algo.actor.sample(batch["next_obs"], g)
+    soft_v = 10.0 - 0.5 * next_log_pi[1].item()
+    target = torch.tensor([1.0, 0.5 + 0.9 * soft_v])
+    expected = 2 * ((2.0 - target) ** 2).mean().item()  # critic_loss = loss(Q1) + loss(Q2)
+    m = algo.update(batch)
+    assert m["critic_loss"] == pytest.approx(expected, rel=1e-5)
+    assert m["alpha"] == pytest.approx(0.5) and m["q_mean"] == pytest.approx(2.0)
+
+
+# ----------------------------------------------------------------------------- learning
+
+
+A_STAR = torch.tensor([0.5, -0.3])
+
+
+def random_policy_cost() -> float:
+    # E||a - a*||^2 for a ~ U[-1, 1]^2: per dimension Var + bias^2 = 1/3 + a*_i^2
+    return (2 / 3 + A_STAR.pow(2).sum()).item()  # ~1.01
+
+
+@pytest.mark.parametrize("name,n_updates", [("sac", 400), ("ddpg", 500)])
+def test_learns_continuous_bandit(name, n_updates):
+    """One-step task: reward = -||a - a*||^2, observations are distracting noise. With the
+    default hyper-parameters the greedy policy must get close to a* (initial policy ~0.34,
+    uniform random ~1.01)."""
+    algo = make_algo(name, 3, 2, {}, "cpu", 0)
+    g = torch.Generator().manual_seed(100)
+    buf = ReplayBuffer(20_000, 3, 2)
+
+    def env_step(policy):
+        obs = torch.randn(16, 3, generator=g)
+        a = policy(obs)
+        buf.add(obs, a, -(a - A_STAR).pow(2).sum(-1), obs, torch.ones(16, dtype=torch.bool))
+
+    for _ in range(16):  # warm-up with uniform random actions, as a trainer's learning_starts would
+        env_step(lambda o: torch.rand(o.shape[0], 2, generator=g) * 2 - 1)
+    for _ in range(n_updates):
+        env_step(algo.act)
+        m = algo.update(buf.sample(algo.cfg.batch_size, g))
+    assert all(math.isfinite(m[k]) for k in ("critic_loss", "actor_loss", "q_mean"))
+
+    eval_obs = torch.randn(1000, 3, generator=g)
+    cost = (algo.act(eval_obs, deterministic=True) - A_STAR).pow(2).sum(-1).mean().item()
+    assert cost < 0.1, f"{name}: greedy cost {cost:.3f} (random {random_policy_cost():.2f})"
+    if name == "sac":  # sampled actions beat random too, though alpha is still ~0.9 here (wide policy)
+        cost_stoch = (algo.act(eval_obs) - A_STAR).pow(2).sum(-1).mean().item()
+        assert cost_stoch < 0.8 * random_policy_cost()
+
+
+# ----------------------------------------------------------------------------- CUDA (skipped on CPU)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.parametrize("name", ALGOS)
+def test_cuda_smoke(name, tmp_path):
+    algo = make_algo(name, OBS_DIM, ACT_DIM, SMALL, "cuda", 0)
+    cpu = make_algo(name, OBS_DIM, ACT_DIM, SMALL, "cpu", 0)
+    assert all(torch.equal(p.cpu(), q) for p, q in zip(algo.actor.parameters(), cpu.actor.parameters()))  # same init
+    buf = ReplayBuffer(500, OBS_DIM, ACT_DIM, device="cuda")
+    g = torch.Generator(device="cuda").manual_seed(0)
+    for _ in range(5):
+        obs = torch.randn(8, OBS_DIM, device="cuda", generator=g)
+        a = algo.act(obs)
+        assert a.device.type == "cuda"
+        buf.add(obs, a, a.sum(-1), obs, torch.zeros(8, device="cuda", dtype=torch.bool))
+        algo.update(buf.sample(32, g))
+    assert algo.act(torch.zeros(2, OBS_DIM)).device.type == "cpu"  # returned on the obs' device
+    torch.save(algo.state_dict(), tmp_path / "a.pt")
+    algo.load_state_dict(torch.load(tmp_path / "a.pt", weights_only=True))

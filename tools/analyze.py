@@ -1,0 +1,93 @@
+"""``python -m tools.analyze [RUN_DIR_OR_GLOB ...] [--out results]`` — tables and figures.
+
+Default runs: ``datasets/*``. Writes into ``--out`` (created; files of the same name are
+replaced, nothing else is touched):
+
+* ``table3.md/.csv`` (paper Table 3 layout, paper values beside ours), ``runs.md/.csv``,
+  ``aggregate.md/.csv``, ``improvement.md/.csv`` (see tools.tables);
+* ``fig7_returns_<task>.png``, ``success_rate_<task>.png``, ``rate_beta_<task>.png``,
+  ``fig9_paths_<task>_scenario<k>.png`` (see tools.figures);
+* ``load_report.txt``: every file or run that could not be read, and every warning.
+
+Exit status: 0 all inputs read; 2 results written but some inputs could not be read
+(listed); 1 nothing to analyse or bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+import polars as pl
+
+from tools.figures import path_figures, training_figures
+from tools.load import TABLES, load
+from tools.stats import ConvergenceParams, aggregate, improvement, run_stats
+from tools.tables import write_tables
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tools.analyze", description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="*", default=["datasets/*"], help="run directories or globs (default: datasets/*)")
+    ap.add_argument("--out", default="results", type=Path, help="output directory (default: results)")
+    ap.add_argument("--scenario", type=int, default=None,
+                    help="evaluation scenario for the path figure (default: smallest one all policies have)")
+    ap.add_argument("--window", type=int, default=ConvergenceParams.window,
+                    help=f"smoothing window, episodes (default {ConvergenceParams.window})")
+    ap.add_argument("--band", type=float, default=ConvergenceParams.band,
+                    help=f"convergence band, fraction of the smoothed range (default {ConvergenceParams.band})")
+    ap.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default 2000)")
+    ap.add_argument("--seed", type=int, default=0, help="bootstrap generator seed (default 0)")
+    ap.add_argument("--no-cache", action="store_true", help="decode MCAP files without the parquet cache")
+    ap.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    args = ap.parse_args(argv)
+    if args.window < 1 or not (0 < args.band < 1) or args.reps < 1:
+        print("error: --window must be >= 1, --band in (0, 1), --reps >= 1", file=sys.stderr)
+        return 1
+    params = ConvergenceParams(window=args.window, band=args.band)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # load() collects the same messages; printed below
+        # Training steps are the bulk of a run and no statistic needs them: leave them out.
+        ds = load(args.runs, tables={"train": ["episodes", "metrics"], "eval": list(TABLES)},
+                  use_cache=not args.no_cache, progress=not args.quiet)
+    for e in ds.errors:
+        print(f"error: {e}", file=sys.stderr)
+    for w in ds.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    if not ds.infos or (ds.episodes.height == 0 and ds.steps.height == 0):
+        print("error: nothing to analyse (no readable runs in " + ", ".join(args.runs) + ")", file=sys.stderr)
+        return 1
+
+    per_run, notes = run_stats(ds, params)
+    for n in notes:
+        print(f"note: {n}", file=sys.stderr)
+    agg = aggregate(per_run, reps=args.reps, seed=args.seed)
+    poi = improvement(per_run, reps=args.reps, seed=args.seed)
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    written = write_tables(per_run, agg, poi, out, params, args.reps)
+    written += training_figures(ds.episodes, out, params)
+    ev_steps = ds.steps.filter(pl.col("split") == "eval")
+    if ev_steps.height:
+        written += path_figures(ev_steps, ds.episodes.filter(pl.col("split") == "eval"), out, args.scenario)
+    report = out / "load_report.txt"
+    lines = [f"runs: {len(ds.infos)} ({', '.join(sorted(ds.infos))})"]
+    lines += [f"error: {e}" for e in ds.errors] + [f"warning: {w}" for w in ds.warnings] + [f"note: {n}" for n in notes]
+    report.write_text("\n".join(lines) + "\n")
+    written.append(report)
+
+    no_eval = per_run.filter(pl.col("n_trials") == 0)["run"].to_list()
+    if no_eval:
+        print(f"note: no evaluation recorded for {', '.join(no_eval)} (training figures only)", file=sys.stderr)
+    print(f"analysed {len(ds.infos)} run(s); wrote:")
+    for p in written:
+        print(f"  {p}")
+    return 2 if ds.errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,242 @@
+"""Figures (PNG, matplotlib Agg) from loaded runs.
+
+* ``fig7_returns_<task>.png`` — training return per episode of the variants, one panel per
+  algorithm (paper Figure 7): each run's return smoothed like the convergence statistic, the
+  mean over seeds and its 95 % bootstrap band; one seed: no band, "n=1" in the legend.
+* ``success_rate_<task>.png`` — training success rate (%, same smoothing).
+* ``rate_beta_<task>.png`` — guidance rate and adaptive-reward β (episode mean) over training.
+* ``fig9_paths_<task>_scenario<k>.png`` — end-effector and obstacle-centre paths of one
+  evaluation scenario in the x–y plane, one panel per algorithm × variant (paper Figure 9).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: no display on the machines that run this
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import polars as pl  # noqa: E402
+import torch  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+
+from dynarm.arm import ee_position, forward_kinematics  # noqa: E402
+from tools.stats import ConvergenceParams, effective_window, smooth  # noqa: E402
+from tools.tables import ALGO_LABEL, VARIANT_LABEL, VARIANT_ORDER, policy_label  # noqa: E402
+
+VARIANT_COLOR = {"traditional": "tab:red", "guidance_only": "tab:orange", "reward_only": "tab:green",
+                 "improved": "tab:blue"}
+OBSTACLE_RADIUS = 0.075  # m (SPEC §2: diameter 0.15 m)
+GRID_POINTS = 300  # curves are drawn (and bootstrapped) on at most this many episodes
+BAND_REPS = 1000
+
+plt.rcParams.update({"figure.dpi": 110, "axes.grid": True, "grid.alpha": 0.3, "font.size": 10})
+
+
+def _variants(df: pl.DataFrame) -> list[str]:
+    present = set(df["variant"].drop_nulls().unique().to_list())
+    return [v for v in VARIANT_ORDER if v in present] + sorted(present - set(VARIANT_ORDER))
+
+
+def _algos(df: pl.DataFrame) -> list[str]:
+    present = set(df["algo"].drop_nulls().unique().to_list())
+    return [a for a in ("sac", "ddpg") if a in present] + sorted(present - {"sac", "ddpg"})
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in str(name))
+
+
+def group_curve(train: pl.DataFrame, column: str, params: ConvergenceParams, *, scale: float = 1.0,
+                smoothed: bool = True, rng: np.random.Generator | None = None):
+    """Mean over runs of each run's smoothed ``column`` on a common episode grid.
+
+    Returns (x, mean, lo, hi, n_runs); lo/hi are None with one run.
+    """
+    per_run = []
+    for _, g in train.group_by("run", maintain_order=True):
+        g = g.sort("episode")
+        x = g["episode"].to_numpy().astype(float)
+        y = g[column].cast(pl.Float64).to_numpy() * scale
+        if x.size == 0:
+            continue
+        per_run.append((x, smooth(y, effective_window(x.size, params)) if smoothed else y))
+    if not per_run:
+        return None
+    lo_x = min(x[0] for x, _ in per_run)
+    hi_x = max(x[-1] for x, _ in per_run)
+    grid = np.unique(np.round(np.linspace(lo_x, hi_x, GRID_POINTS)))
+    # NaN outside a run's own range: runs of different lengths average where they exist.
+    Y = np.vstack([np.interp(grid, x, y, left=np.nan, right=np.nan) for x, y in per_run])
+    with np.errstate(all="ignore"), _quiet():
+        mean = np.nanmean(Y, axis=0)
+        if len(per_run) < 2:
+            return grid, mean, None, None, 1
+        rng = rng if rng is not None else np.random.default_rng(0)
+        idx = rng.integers(0, len(per_run), size=(BAND_REPS, len(per_run)))
+        boot = np.nanmean(Y[idx], axis=1)  # (reps, grid)
+        lo, hi = np.nanpercentile(boot, [2.5, 97.5], axis=0)
+    return grid, mean, lo, hi, len(per_run)
+
+
+class _quiet:
+    """Silence numpy's 'mean of empty slice' where a grid point has no run."""
+
+    def __enter__(self):
+        import warnings
+
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter("ignore", category=RuntimeWarning)
+
+    def __exit__(self, *a):
+        self._w.__exit__(*a)
+
+
+def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str, float, bool]], title: str,
+                   params: ConvergenceParams, path: Path) -> Path:
+    algos = _algos(train)
+    fig, axes = plt.subplots(len(rows), len(algos), figsize=(6.0 * len(algos), 3.6 * len(rows)), squeeze=False,
+                             sharex="col")
+    for j, algo in enumerate(algos):
+        a = train.filter(pl.col("algo") == algo)
+        for i, (column, ylabel, scale, smoothed) in enumerate(rows):
+            ax = axes[i][j]
+            for v in _variants(a):
+                c = group_curve(a.filter(pl.col("variant") == v), column, params, scale=scale, smoothed=smoothed)
+                if c is None:
+                    continue
+                x, m, lo, hi, n = c
+                color = VARIANT_COLOR.get(v)
+                ax.plot(x, m, color=color, lw=1.6, label=f"{VARIANT_LABEL.get(v, v)} (n={n})")
+                if lo is not None:
+                    ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
+            ax.set_ylabel(ylabel)
+            if i == 0:
+                ax.set_title(f"{task} — {ALGO_LABEL.get(algo, algo)}")
+            if i == len(rows) - 1:
+                ax.set_xlabel("training episode")
+            ax.legend(loc="best", fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _smoothing_note(train: pl.DataFrame, params: ConvergenceParams) -> str:
+    n = train.group_by("run").len()["len"]
+    ws = sorted({effective_window(int(k), params) for k in n.to_list()})
+    return f"trailing mean over {'/'.join(map(str, ws))} episodes; band: 95 % bootstrap CI of the mean over seeds"
+
+
+def training_figures(episodes: pl.DataFrame, out: Path, params: ConvergenceParams = ConvergenceParams()) -> list[Path]:
+    """Figure 7 (returns), success rate, and rate/β over training, one file each per task."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    train = episodes.filter(pl.col("split") == "train")
+    written = []
+    for (task,), t in train.group_by(["task"], maintain_order=True):
+        task = task or "unknown_task"
+        note = _smoothing_note(t, params)
+        written.append(_curves_figure(t, task, [("return", "episode return (sum of rewards)", 1.0, True)],
+                                      f"Training return (Figure 7); {note}", params,
+                                      out / f"fig7_returns_{_safe(task)}.png"))
+        written.append(_curves_figure(t, task, [("success", "success rate (%)", 100.0, True)],
+                                      f"Training success rate; {note}", params,
+                                      out / f"success_rate_{_safe(task)}.png"))
+        written.append(_curves_figure(t, task, [("rate", "guidance rate (0 = IK only, 1 = policy only)", 1.0, False),
+                                                ("beta_mean", "β, episode mean (1 = task reward only)", 1.0, True)],
+                                      f"Exploration-guidance rate (per episode, unsmoothed) and adaptive-reward β "
+                                      f"over training; β: {note}",
+                                      params, out / f"rate_beta_{_safe(task)}.png"))
+    return written
+
+
+def pick_scenario(eval_steps: pl.DataFrame) -> int | None:
+    """The smallest scenario every policy (task/algo/variant) of a task has recorded."""
+    if eval_steps.height == 0:
+        return None
+    per = eval_steps.group_by("task", "algo", "variant").agg(pl.col("scenario").unique())
+    common = None
+    for s in per["scenario"].to_list():
+        common = set(s) if common is None else common & set(s)
+    pool = common if common else set(eval_steps["scenario"].unique().to_list())
+    return int(min(pool)) if pool else None
+
+
+def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Path,
+                 scenario: int | None = None) -> list[Path]:
+    """Figure 9: x–y paths of one evaluation scenario, per task; panels algo × variant.
+
+    Each panel shows the lowest-seed run of that policy which recorded the scenario.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for (task,), t in eval_steps.group_by(["task"], maintain_order=True):
+        k = scenario if scenario is not None else pick_scenario(t)
+        if k is None:
+            continue
+        t = t.filter(pl.col("scenario") == k)
+        if t.height == 0:
+            continue
+        algos, variants = _algos(t), _variants(t)
+        fig, axes = plt.subplots(len(algos), len(variants), figsize=(4.2 * len(variants), 4.0 * len(algos)),
+                                 squeeze=False)
+        for i, algo in enumerate(algos):
+            for j, v in enumerate(variants):
+                ax = axes[i][j]
+                p = t.filter((pl.col("algo") == algo) & (pl.col("variant") == v))
+                if p.height == 0:
+                    ax.set_visible(False)
+                    continue
+                seed = p["seed"].min()
+                p = p.filter(pl.col("seed").eq_missing(seed))
+                # if evaluated twice, the latest file (as in the statistics)
+                p = p.filter(pl.col("file_index") == p["file_index"].max()).sort("step")
+                _draw_paths(ax, p)
+                ep = eval_episodes.filter((pl.col("run") == p["run"][0]) & (pl.col("scenario") == k)
+                                          & (pl.col("file_index") == p["file_index"][0]))
+                outcome = ""
+                if ep.height:
+                    e = ep.row(0, named=True)
+                    outcome = ("success" if e["success"] else "collision" if e["collision"] else "timeout") + \
+                        f", {e['length']} steps"
+                ax.set_title(f"{policy_label(algo, v)}, seed {seed}\n{outcome}", fontsize=9)
+                ax.set_xlabel("x (m)")
+                ax.set_ylabel("y (m)")
+                ax.set_aspect("equal", adjustable="datalim")
+        handles, labels = axes.flat[0].get_legend_handles_labels()
+        for ax in axes.flat:
+            if ax.get_visible():
+                handles, labels = ax.get_legend_handles_labels()
+                break
+        fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
+        fig.suptitle(f"{task}: evaluation scenario {k}, paths in the x–y plane (Figure 9)", fontsize=10)
+        fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+        path = out / f"fig9_paths_{_safe(task)}_scenario{k}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def _draw_paths(ax, p: pl.DataFrame) -> None:
+
+    q0 = np.array(p["q"].to_numpy()[:1])  # a writable copy for torch
+    start = ee_position(forward_kinematics(torch.as_tensor(q0, dtype=torch.float64))).numpy()[0]
+    ee = np.vstack([start, p["ee_pos"].to_numpy()])
+    obs = p["obstacle_pos"].to_numpy()  # (T, 2, 3)
+    target = p["target_pos"].to_numpy()[-1]
+    for o, color, name in [(0, "tab:red", "obstacle 1 centre"), (1, "hotpink", "obstacle 2 centre")]:
+        ax.plot(obs[:, o, 0], obs[:, o, 1], color=color, lw=1.5, label=name)
+        ax.add_patch(Circle(obs[0, o, :2], OBSTACLE_RADIUS, fill=False, ls="--", color=color, lw=0.8))
+        ax.add_patch(Circle(obs[-1, o, :2], OBSTACLE_RADIUS, fill=False, color=color, lw=1.0))
+    ax.plot(ee[:, 0], ee[:, 1], color="tab:blue", lw=1.8, label="end effector")
+    ax.plot(*ee[0, :2], "o", color="tab:blue", ms=7, label="start")
+    ax.plot(*ee[-1, :2], "x", color="tab:blue", ms=7, mew=2, label="end")
+    ax.plot(*target[:2], "*", color="red", ms=13, label="target")

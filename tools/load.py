@@ -1,0 +1,503 @@
+"""Read recorded runs (MCAP, see ``dynarm.recording``) into polars frames.
+
+``load(["datasets/*"])`` -> :class:`Dataset` with frames ``steps``, ``episodes`` and
+``metrics`` (one row per message) and ``runs`` (one row per run), each data row tagged with
+``run, task, algo, variant, seed, split, file_index`` from the run's config.
+
+* Decoding: the JSON payloads of a topic are joined and parsed by ``pl.read_ndjson`` in one
+  go with an explicit schema derived from ``dynarm.recording`` (stable dtypes; about 10x
+  faster than building from dicts). Vector fields become ``pl.Array`` columns.
+* Cache: each MCAP gets ``<stem>.steps.parquet``, ``<stem>.episodes.parquet`` and
+  ``<stem>.metrics.parquet`` beside it. Each parquet carries the MCAP's size and mtime (ns)
+  in its key-value metadata; a mismatch (the file grew, was replaced or touched) rebuilds
+  all three. Writes go to a temporary name and are renamed, so a killed loader never leaves
+  a half-written cache; an unwritable directory just means no cache (a warning).
+* Damage: every file is read with ``mcap.stream_reader.StreamReader``, which reads a
+  crashed (truncated) file as far as it goes; such a file yields a warning naming it and
+  what was recovered. A file that is not MCAP, or a run directory without recordings, is an
+  error naming it. Problems are collected in ``Dataset.errors`` / ``Dataset.warnings`` and
+  never stop the other runs from loading.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import struct
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import polars as pl
+import yaml
+from mcap.exceptions import InvalidMagic
+from mcap.records import Channel, Footer, Message
+from mcap.stream_reader import StreamReader
+from tqdm import tqdm
+
+from dynarm.recording import (
+    EPISODE_FIELDS,
+    METRICS_FIELDS,
+    METRICS_TOPIC,
+    SPLITS,
+    STEP_FIELDS,
+    episode_topic,
+    read_config,
+    step_topic,
+)
+
+__all__ = [
+    "TABLES",
+    "RUN_COLUMNS",
+    "Dataset",
+    "RunInfo",
+    "LoadError",
+    "TruncatedMCAPWarning",
+    "find_runs",
+    "read_run_info",
+    "read_mcap_file",
+    "load",
+    "load_run",
+    "polars_schema",
+]
+
+TABLES = ("steps", "episodes", "metrics")
+RUN_COLUMNS = ("run", "task", "algo", "variant", "seed", "split", "file_index")
+CACHE_VERSION = "1"
+_CACHE_KEY = "dynarm_cache"
+_FIELDS = {"steps": STEP_FIELDS, "episodes": EPISODE_FIELDS, "metrics": METRICS_FIELDS}
+
+
+class LoadError(Exception):
+    """A file or run that cannot be read (message names it)."""
+
+
+class TruncatedMCAPWarning(UserWarning):
+    """A crashed (or still being written) MCAP file was read only as far as it goes."""
+
+
+def polars_schema(table: str, *, arrays: bool = True) -> dict[str, pl.DataType]:
+    """Polars dtypes of a table's recorded fields (vectors as Array, or List for parsing)."""
+    out: dict[str, pl.DataType] = {}
+    for name, (typ, shape, _, _) in _FIELDS[table].items():
+        if typ == "vec":
+            if arrays:
+                out[name] = pl.Array(pl.Float64, shape)
+            else:
+                dt: pl.DataType = pl.Float64
+                for _ in shape:
+                    dt = pl.List(dt)
+                out[name] = dt
+        else:
+            out[name] = {"int": pl.Int64, "float": pl.Float64, "bool": pl.Boolean}[typ]
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# runs and their configs
+
+
+@dataclass
+class RunInfo:
+    name: str
+    path: Path
+    config: dict
+    task: str | None
+    algo: str | None
+    variant: str | None
+    seed: int | None
+    episodes: int | None
+    dt: float | None
+    files: dict[str, list[Path]] = field(default_factory=dict)
+
+    def row(self) -> dict:
+        return {
+            "run": self.name,
+            "task": self.task,
+            "algo": self.algo,
+            "variant": self.variant,
+            "seed": self.seed,
+            "episodes_planned": self.episodes,
+            "dt": self.dt,
+            "path": str(self.path),
+            "n_train_files": len(self.files.get("train", [])),
+            "n_eval_files": len(self.files.get("eval", [])),
+        }
+
+
+def _get(cfg: dict, dotted: str):
+    cur = cfg
+    for k in dotted.split("."):
+        if not isinstance(cur, dict) or k not in cur:
+            return None
+        cur = cur[k]
+    return cur
+
+
+def _variant(cfg: dict) -> str | None:
+    v = _get(cfg, "variant")
+    if isinstance(v, dict):  # a hydra config group: variant: {name: improved, ...}
+        v = v.get("name")
+    if v is not None:
+        return str(v)
+    # Fall back to the two switches (SPEC §3) wherever the config keeps them.
+    for where in ("", "task.", "algo."):
+        g, a = _get(cfg, where + "guidance"), _get(cfg, where + "adaptive_reward")
+        if g is not None and a is not None:
+            return {(True, True): "improved", (False, False): "traditional",
+                    (True, False): "guidance_only", (False, True): "reward_only"}[(bool(g), bool(a))]
+    return None
+
+
+def _is_run_dir(p: Path) -> bool:
+    return (p / "mcap").is_dir() or (p / "config.yaml").is_file()
+
+
+def find_runs(patterns: Iterable[str | Path]) -> tuple[list[Path], list[str]]:
+    """Run directories named by paths or globs. A directory that holds run directories
+    (e.g. ``datasets``) stands for its children. Returns (runs, errors)."""
+    runs: list[Path] = []
+    errors: list[str] = []
+    for pat in patterns:
+        pat = str(pat)
+        matches = sorted(glob.glob(pat)) if glob.has_magic(pat) else ([pat] if os.path.exists(pat) else [])
+        if not matches:
+            errors.append(f"{pat}: no such run directory")
+            continue
+        found = False
+        for m in matches:
+            p = Path(m)
+            if not p.is_dir():
+                if not glob.has_magic(pat):
+                    errors.append(f"{p}: not a directory")
+                continue
+            if _is_run_dir(p):
+                runs.append(p)
+                found = True
+            else:
+                kids = sorted(c for c in p.iterdir() if c.is_dir() and _is_run_dir(c))
+                runs.extend(kids)
+                found = found or bool(kids)
+        if not found:
+            errors.append(f"{pat}: no run directories (a run has mcap/ or config.yaml)")
+    seen, out = set(), []
+    for r in runs:
+        k = r.resolve()
+        if k not in seen:
+            seen.add(k)
+            out.append(r)
+    return out, errors
+
+
+def read_run_info(path: Path) -> tuple[RunInfo, list[str]]:
+    """Config and file list of one run directory. Returns (info, warnings)."""
+    path = Path(path)
+    warns: list[str] = []
+    files = {s: sorted((path / "mcap").glob(f"{s}-*.mcap")) for s in SPLITS}
+    cfg: dict | None = None
+    cfg_path = path / "config.yaml"
+    if cfg_path.is_file():
+        try:
+            cfg = yaml.safe_load(cfg_path.read_text()) or {}
+            if not isinstance(cfg, dict):
+                raise ValueError("not a mapping")
+        except Exception as e:  # a broken config must not hide the data
+            warns.append(f"{cfg_path}: unreadable config ({e}); using the config stored in the MCAP")
+            cfg = None
+    if cfg is None:
+        for f in files["train"] + files["eval"]:
+            try:
+                cfg = read_config(f)
+                break
+            except Exception:
+                continue
+    if cfg is None:
+        warns.append(f"{path}: no config.yaml and no config in its MCAP files; task/algo/variant/seed unknown")
+        cfg = {}
+    seed = _get(cfg, "seed")
+    episodes = _get(cfg, "episodes")
+    dt = _get(cfg, "task.dt")
+    info = RunInfo(
+        name=path.name,
+        path=path,
+        config=cfg,
+        task=_get(cfg, "task.name"),
+        algo=_get(cfg, "algo.name"),
+        variant=_variant(cfg),
+        seed=int(seed) if seed is not None else None,
+        episodes=int(episodes) if episodes is not None else None,
+        dt=float(dt) if dt is not None else None,
+        files=files,
+    )
+    return info, warns
+
+
+# ----------------------------------------------------------------------------------------
+# one MCAP file
+
+
+@dataclass
+class FileData:
+    path: Path
+    tables: dict[str, pl.DataFrame]
+    truncated: bool
+    note: str  # what was recovered, for a truncated file
+    from_cache: bool = False
+
+
+def _fingerprint(path: Path) -> dict:
+    st = path.stat()
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "version": CACHE_VERSION}
+
+
+def cache_path(mcap_path: Path, table: str) -> Path:
+    mcap_path = Path(mcap_path)
+    return mcap_path.with_name(f"{mcap_path.stem}.{table}.parquet")
+
+
+def _parse(payloads: list[bytes], table: str, path: Path) -> pl.DataFrame:
+    if not payloads:
+        return pl.DataFrame(schema=polars_schema(table))
+    try:
+        df = pl.read_ndjson(b"\n".join(payloads), schema=polars_schema(table, arrays=False))
+        return df.with_columns(
+            pl.col(n).cast(dt) for n, dt in polars_schema(table).items() if isinstance(dt, pl.Array)
+        )
+    except Exception as e:
+        raise LoadError(f"{path}: cannot decode {table} messages ({type(e).__name__}: {e})") from None
+
+
+def tables_for(split: str) -> tuple[str, ...]:
+    return TABLES if split == "train" else ("steps", "episodes")
+
+
+def decode_mcap(path: Path) -> FileData:
+    """Decode one MCAP file (whole or truncated) into step/episode/metrics frames."""
+    path = Path(path)
+    size = path.stat().st_size
+    if size == 0:
+        raise LoadError(f"{path}: empty file (0 bytes), not an MCAP recording")
+    split = path.name.split("-", 1)[0]
+    topics = {step_topic(split): "steps", episode_topic(split): "episodes", METRICS_TOPIC: "metrics"}
+    payloads: dict[str, list[bytes]] = {t: [] for t in TABLES}
+    channels: dict[int, str] = {}
+    footer = False
+    good_bytes = 0
+    cut: Exception | None = None
+    with open(path, "rb") as f:
+        reader = StreamReader(f, validate_crcs=True)
+        it = reader.records
+        try:
+            for rec in it:
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec.topic
+                elif isinstance(rec, Footer):
+                    footer = True
+                elif isinstance(rec, Message):
+                    t = topics.get(channels.get(rec.channel_id, ""))
+                    if t is not None:
+                        payloads[t].append(rec.data)
+                good_bytes = f.tell()
+        except InvalidMagic:
+            raise LoadError(f"{path}: not an MCAP file (bad magic bytes)") from None
+        except (Exception, struct.error) as e:  # cut mid-record: keep what came before
+            if good_bytes == 0:
+                raise LoadError(f"{path}: not a readable MCAP file ({type(e).__name__}: {e})") from None
+            cut = e
+    truncated = not footer
+    # Only train files carry metrics; an eval file gets no (empty) metrics table.
+    tables = {t: _parse(payloads[t], t, path) for t in tables_for(split)}
+    note = ""
+    if truncated:
+        eps, st = tables["episodes"], tables["steps"]
+        # A chunk is all-or-nothing, but an episode larger than one chunk could leave
+        # orphan steps: keep only steps whose episode summary made it.
+        dropped = 0
+        if st.height:
+            keep = st.join(eps.select("env", "episode").unique(), on=["env", "episode"], how="semi")
+            dropped = st.height - keep.height
+            tables["steps"] = keep
+        last = f", last episode id {eps['episode'].max()}" if eps.height else ""
+        n_metrics = tables["metrics"].height if "metrics" in tables else 0
+        why = f" ({type(cut).__name__})" if cut is not None else ""
+        note = (
+            f"{path}: truncated MCAP (no footer{why}; a crashed or still running writer): "
+            f"recovered {eps.height} episodes, {tables['steps'].height} steps, "
+            f"{n_metrics} metrics from the first {good_bytes} of {size} bytes{last}"
+            + (f"; dropped {dropped} steps of an incomplete episode" if dropped else "")
+        )
+    return FileData(path, tables, truncated, note)
+
+
+def _read_cache(path: Path, tables: Sequence[str]) -> FileData | None:
+    try:
+        fp = _fingerprint(path)
+        out: dict[str, pl.DataFrame] = {}
+        meta_seen = None
+        for t in tables:
+            cp = cache_path(path, t)
+            if not cp.is_file():
+                return None
+            meta = json.loads(pl.read_parquet_metadata(cp).get(_CACHE_KEY, "null") or "null")
+            if not meta or any(meta.get(k) != v for k, v in fp.items()):
+                return None
+            meta_seen = meta
+            out[t] = pl.read_parquet(cp)
+        if meta_seen is None:
+            return None
+        return FileData(path, out, bool(meta_seen.get("truncated")), meta_seen.get("note", ""), from_cache=True)
+    except Exception:
+        return None  # any problem with a cache file: rebuild it from the MCAP
+
+
+def _write_cache(fd: FileData, fp: dict) -> str | None:
+    meta = json.dumps({**fp, "truncated": fd.truncated, "note": fd.note})
+    for t, df in fd.tables.items():
+        cp = cache_path(fd.path, t)
+        tmp = cp.with_name(f".{cp.name}.tmp-{os.getpid()}")
+        try:
+            df.write_parquet(tmp, metadata={_CACHE_KEY: meta})
+            os.replace(tmp, cp)
+        except OSError as e:
+            try:
+                tmp.unlink(missing_ok=True)
+            except OSError:
+                pass
+            return f"{fd.path}: cannot write parquet cache ({e}); continuing without it"
+    return None
+
+
+def read_mcap_file(path: Path, tables: Sequence[str] = TABLES, *, use_cache: bool = True) -> tuple[FileData, list[str]]:
+    """One MCAP file's frames, via the parquet cache when it is current. Returns (data, warnings).
+
+    Raises LoadError for a file that is not MCAP.
+    """
+    path = Path(path)
+    warns: list[str] = []
+    tables = [t for t in tables if t in tables_for(path.name.split("-", 1)[0])]
+    if use_cache:
+        fd = _read_cache(path, tables)
+        if fd is not None:
+            if fd.truncated and fd.note:
+                warns.append(fd.note)
+            return fd, warns
+    fp = _fingerprint(path)
+    fd = decode_mcap(path)
+    if fd.truncated:
+        warns.append(fd.note)
+    if use_cache and _fingerprint(path) == fp:  # don't cache a file that changed while we read it
+        w = _write_cache(fd, fp)
+        if w:
+            warns.append(w)
+    fd.tables = {t: fd.tables[t] for t in tables}
+    return fd, warns
+
+
+# ----------------------------------------------------------------------------------------
+# many runs
+
+
+@dataclass
+class Dataset:
+    runs: pl.DataFrame
+    steps: pl.DataFrame
+    episodes: pl.DataFrame
+    metrics: pl.DataFrame
+    infos: dict[str, RunInfo]
+    errors: list[str]
+    warnings: list[str]
+
+    def report(self) -> str:
+        """Errors and warnings as lines for printing (empty when all went well)."""
+        return "\n".join([f"error: {e}" for e in self.errors] + [f"warning: {w}" for w in self.warnings])
+
+
+def _tag(df: pl.DataFrame, info: RunInfo, split: str, index: int) -> pl.DataFrame:
+    tags = [
+        pl.lit(info.name, pl.String).alias("run"),
+        pl.lit(info.task, pl.String).alias("task"),
+        pl.lit(info.algo, pl.String).alias("algo"),
+        pl.lit(info.variant, pl.String).alias("variant"),
+        pl.lit(info.seed, pl.Int64).alias("seed"),
+        pl.lit(split, pl.String).alias("split"),
+        pl.lit(index, pl.Int64).alias("file_index"),
+    ]
+    return df.select(*tags, pl.all())
+
+
+def _empty(table: str) -> pl.DataFrame:
+    schema = {c: (pl.Int64 if c in ("seed", "file_index") else pl.String) for c in RUN_COLUMNS}
+    return pl.DataFrame(schema={**schema, **polars_schema(table)})
+
+
+def load(
+    patterns: Iterable[str | Path] | str | Path = ("datasets/*",),
+    *,
+    splits: Sequence[str] = SPLITS,
+    tables: Sequence[str] | dict[str, Sequence[str]] = TABLES,
+    use_cache: bool = True,
+    progress: bool = True,
+) -> Dataset:
+    """Load runs named by directories or globs. Never raises for bad data: see ``errors``.
+
+    ``tables`` names the frames to fill, for every split in ``splits``; or a dict
+    split -> tables (e.g. ``{"train": ["episodes", "metrics"], "eval": TABLES}`` to skip the
+    large training steps).
+    """
+    if isinstance(patterns, (str, Path)):
+        patterns = [patterns]
+    per_split = {s: list(tables[s]) for s in tables} if isinstance(tables, dict) else {s: list(tables) for s in splits}
+    splits = list(per_split)
+    bad = [t for ts in per_split.values() for t in ts if t not in TABLES] + [s for s in splits if s not in SPLITS]
+    if bad:
+        raise ValueError(f"unknown table/split {bad}; tables are {TABLES}, splits {SPLITS}")
+    run_dirs, errors = find_runs(patterns)
+    warns: list[str] = []
+    infos: dict[str, RunInfo] = {}
+    for d in run_dirs:
+        info, w = read_run_info(d)
+        warns.extend(w)
+        if info.name in infos:  # same directory name under two parents
+            info.name = f"{d.parent.name}/{d.name}"
+        infos[info.name] = info
+        if not any(info.files.values()):
+            errors.append(f"{d}: no MCAP recordings in {d / 'mcap'}")
+
+    jobs = [(info, s, f) for info in infos.values() for s in splits for f in info.files.get(s, [])]
+    parts: dict[str, list[pl.DataFrame]] = {t: [] for t in TABLES}
+    for info, split, f in tqdm(jobs, desc="loading runs", unit="file", disable=None if progress else True):
+        want = [t for t in per_split[split] if t in tables_for(split)]
+        if not want:
+            continue
+        try:
+            fd, w = read_mcap_file(f, want, use_cache=use_cache)
+        except LoadError as e:
+            errors.append(str(e))
+            continue
+        except Exception as e:  # unexpected: still name the file, still go on
+            errors.append(f"{f}: {type(e).__name__}: {e}")
+            continue
+        warns.extend(w)
+        if fd.truncated:
+            warnings.warn(fd.note, TruncatedMCAPWarning, stacklevel=2)
+        try:
+            index = int(f.stem.split("-", 1)[1])
+        except (IndexError, ValueError):
+            index = -1
+        for t in want:
+            parts[t].append(_tag(fd.tables[t], info, split, index))
+
+    frames = {}
+    for t in TABLES:
+        frames[t] = pl.concat(parts[t], how="diagonal_relaxed") if parts.get(t) else _empty(t)
+    runs = pl.DataFrame([i.row() for i in infos.values()]) if infos else pl.DataFrame(
+        schema={"run": pl.String, "task": pl.String, "algo": pl.String, "variant": pl.String, "seed": pl.Int64}
+    )
+    return Dataset(runs, frames["steps"], frames["episodes"], frames["metrics"], infos, errors, warns)
+
+
+def load_run(path: str | Path, **kw) -> Dataset:
+    """One run directory (convenience for tools.replay and notebooks)."""
+    return load([str(path)], **kw)

@@ -1,0 +1,306 @@
+"""Result tables (Markdown + CSV) from tools.stats frames.
+
+* ``table3``: laid out like the paper's Table 3 (one row per policy), our value beside the
+  paper's for every column; ours is the mean over seeds (CIs are in ``aggregate``).
+* ``runs``: every statistic of every run.
+* ``aggregate``: across seeds of each task/algo/variant: n, mean, 95 % stratified-bootstrap
+  CI, IQM, per metric.
+* ``improvement``: probability of improvement of improved over traditional.
+
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import polars as pl
+
+from tools.stats import ConvergenceParams
+
+# Paper Table 3 (DynArmEnv2, 500 trials; SPEC §5):
+# success %, average reward, reward variance, average steps, step variance.
+PAPER_TABLE3 = {
+    ("sac", "traditional"): (75.25, 10.0673, 8.4654, 28.24, 20.55),
+    ("sac", "improved"): (86.65, 11.6967, 4.1266, 21.58, 8.27),
+    ("ddpg", "traditional"): (71.33, 9.1696, 11.8709, 30.25, 27.57),
+    ("ddpg", "improved"): (80.56, 10.8799, 6.6281, 24.58, 11.90),
+}
+# Paper §4.2 (text, read off Figure 7): Env1 improved ≈ 3000, traditional ≈ 4000 episodes
+# (both algorithms); Env2 improved SAC ≈ 6000, traditional ≈ 7000 (both algorithms).
+PAPER_CONVERGENCE = {
+    ("DynArmEnv1", "sac", "improved"): 3000,
+    ("DynArmEnv1", "ddpg", "improved"): 3000,
+    ("DynArmEnv1", "sac", "traditional"): 4000,
+    ("DynArmEnv1", "ddpg", "traditional"): 4000,
+    ("DynArmEnv2", "sac", "improved"): 6000,
+    ("DynArmEnv2", "sac", "traditional"): 7000,
+    ("DynArmEnv2", "ddpg", "traditional"): 7000,
+}
+PAPER_TASK = "DynArmEnv2"  # Table 3 is the paper's Environment 2
+
+TABLE3_COLUMNS = (
+    ("success_pct", "Success %", 2),
+    ("return_mean", "Avg reward", 4),
+    ("return_var", "Reward var", 4),
+    ("steps_mean", "Avg steps", 2),
+    ("steps_var", "Step var", 2),
+)
+VARIANT_ORDER = ("traditional", "guidance_only", "reward_only", "improved")
+VARIANT_LABEL = {"traditional": "Traditional", "guidance_only": "Guidance-only", "reward_only": "Reward-only",
+                 "improved": "Improved"}
+ALGO_LABEL = {"sac": "SAC", "ddpg": "DDPG"}
+METRIC_LABEL = {
+    "success_pct": "success (%)",
+    "return_mean": "average reward (episode return)",
+    "return_var": "reward variance",
+    "steps_mean": "average steps",
+    "steps_var": "step variance",
+    "collision_pct": "collision rate (%)",
+    "timeout_pct": "timeout rate (%)",
+    "path_length_m": "end-effector path length (m)",
+    "jerk_ms": "mean squared joint jerk (rad²/s⁶)",
+    "clearance_min_m": "minimum clearance d_obs (m)",
+    "convergence_episode": "convergence episode",
+}
+
+
+def policy_label(algo: str | None, variant: str | None) -> str:
+    return f"{VARIANT_LABEL.get(variant or '', variant or '?')} {ALGO_LABEL.get(algo or '', algo or '?')}"
+
+
+def _order(df: pl.DataFrame) -> pl.DataFrame:
+    """Sort rows task, algo (SAC first), variant (paper order)."""
+    if df.height == 0:
+        return df
+    return (
+        df.with_columns(
+            pl.col("algo").replace_strict({"sac": 0, "ddpg": 1}, default=2, return_dtype=pl.Int64).alias("_a"),
+            pl.col("variant").replace_strict({v: i for i, v in enumerate(VARIANT_ORDER)}, default=9,
+                                             return_dtype=pl.Int64).alias("_v"),
+        )
+        .sort(["task", "_a", "algo", "_v", "variant"], descending=[True, False, False, False, False], nulls_last=True)
+        .drop("_a", "_v")
+    )
+
+
+def table3(per_run: pl.DataFrame, params: ConvergenceParams) -> pl.DataFrame:
+    """Paper-Table-3 layout, ours (mean over seeds) beside the paper's numbers."""
+    metrics = [c for c, _, _ in TABLE3_COLUMNS] + ["convergence_episode"]
+    g = per_run.group_by("task", "algo", "variant").agg(
+        pl.len().alias("n_seeds"),
+        (pl.col("n_trials") > 0).sum().alias("n_evaluated"),
+        *[pl.col(m).cast(pl.Float64).mean().alias(m) for m in metrics],
+        pl.col("convergence_episode").is_not_null().sum().alias("n_converged"),
+        pl.col("conv_window").max().alias("conv_window"),
+    )
+    rows = []
+    for r in _order(g).iter_rows(named=True):
+        paper = PAPER_TABLE3.get((r["algo"], r["variant"])) if r["task"] == PAPER_TASK else None
+        row = {"task": r["task"], "policy": policy_label(r["algo"], r["variant"]), "algo": r["algo"],
+               "variant": r["variant"], "n_seeds": r["n_seeds"], "n_evaluated": r["n_evaluated"]}
+        for i, (c, _, _) in enumerate(TABLE3_COLUMNS):
+            row[c] = r[c]
+            row["paper_" + c] = paper[i] if paper else None
+        row["convergence_episode"] = r["convergence_episode"]
+        row["n_converged"] = r["n_converged"]
+        row["paper_convergence_episode"] = PAPER_CONVERGENCE.get((r["task"], r["algo"], r["variant"]))
+        row["conv_window"] = r["conv_window"]
+        row["conv_band_frac"] = params.band
+        rows.append(row)
+    schema = {"task": pl.String, "policy": pl.String, "algo": pl.String, "variant": pl.String,
+              "n_seeds": pl.Int64, "n_evaluated": pl.Int64}
+    for c, _, _ in TABLE3_COLUMNS:
+        schema[c] = pl.Float64
+        schema["paper_" + c] = pl.Float64
+    schema.update(convergence_episode=pl.Float64, n_converged=pl.Int64, paper_convergence_episode=pl.Int64,
+                  conv_window=pl.Int64, conv_band_frac=pl.Float64)
+    return pl.DataFrame(rows, schema=schema)
+
+
+# ----------------------------------------------------------------------------------------
+# rendering
+
+
+def fmt(x, digits: int = 2) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    if isinstance(x, int):
+        return str(x)
+    return f"{x:.{digits}f}"
+
+
+def markdown(df: pl.DataFrame) -> str:
+    """A frame of strings as a GitHub Markdown table.
+
+    Hand-written (8 lines) rather than polars' MARKDOWN printer: that one elides long
+    cells/wide tables and panics above 65535 characters of width.
+    """
+    cols = df.columns
+    cells = [[str(v).replace("|", "\\|") for v in row] for row in df.iter_rows()]
+    widths = [max([len(c)] + [len(r[i]) for r in cells]) for i, c in enumerate(cols)]
+    line = lambda vals: "| " + " | ".join(v.ljust(w) for v, w in zip(vals, widths)) + " |"  # noqa: E731
+    return "\n".join([line(cols), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [line(r) for r in cells])
+
+
+def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
+    cols: dict[str, list[str]] = {"Task": [], "Policy": [], "n": []}
+    for _, label, _ in TABLE3_COLUMNS:
+        cols[label] = []
+        cols[label + " (paper)"] = []
+    cols["Convergence ep."] = []
+    cols["Convergence ep. (paper)"] = []
+    for r in t3.iter_rows(named=True):
+        cols["Task"].append(r["task"] or "?")
+        cols["Policy"].append(r["policy"])
+        cols["n"].append(f"{r['n_evaluated']}/{r['n_seeds']}")
+        for c, label, d in TABLE3_COLUMNS:
+            cols[label].append(fmt(r[c], d))
+            cols[label + " (paper)"].append(fmt(r["paper_" + c], d))
+        conv = r["convergence_episode"]
+        cols["Convergence ep."].append(
+            "–" if conv is None else f"{conv:.0f}" + (f" ({r['n_converged']}/{r['n_seeds']} conv.)"
+                                                       if r["n_converged"] != r["n_seeds"] else ""))
+        cols["Convergence ep. (paper)"].append(fmt(r["paper_convergence_episode"]))
+    body = markdown(pl.DataFrame(cols)) if t3.height else "_no runs_"
+    windows = sorted({w for w in t3["conv_window"].drop_nulls().to_list()}) if t3.height else []
+    return "\n".join([
+        "# Table 3 — evaluation results (ours beside the paper's)",
+        "",
+        body,
+        "",
+        "Ours: mean over seeds of each run's 500-trial evaluation (n = evaluated runs / runs; CIs in "
+        "aggregate.md). Average reward = mean episode return; variances are sample variances (ddof = 1) "
+        "over a run's trials; average steps over all trials (successful or not). Paper: Table 3 "
+        "(Environment 2, 500 trials) and §4.2 for convergence; paper values are given for DynArmEnv2 rows "
+        "only, convergence also for DynArmEnv1.",
+        "",
+        params.describe(windows[0] if len(windows) == 1 else None)
+        + (f" Windows used: {', '.join(map(str, windows))}." if len(windows) > 1 else ""),
+        "",
+    ])
+
+
+def runs_markdown(per_run: pl.DataFrame, params: ConvergenceParams) -> str:
+    spec = [
+        ("run", "Run", None), ("seed", "Seed", None), ("n_trials", "Trials", None),
+        ("success_pct", "Success %", 2), ("success_ci", "Wilson 95 %", None),
+        ("return_mean", "Avg reward", 3), ("return_var", "Reward var", 3),
+        ("steps_mean", "Avg steps", 2), ("steps_var", "Step var", 2),
+        ("collision_pct", "Collision %", 2), ("timeout_pct", "Timeout %", 2),
+        ("path_length_m", "Path (m)", 3), ("jerk_ms", "Jerk² (rad²/s⁶)", 1),
+        ("clearance_min_m", "Min clearance (m)", 3),
+        ("train_episodes", "Train eps", None), ("convergence_episode", "Conv. ep.", None),
+        ("final_return", "Final return", 3),
+    ]
+    cols: dict[str, list[str]] = {label: [] for _, label, _ in spec}
+    for r in _order(per_run).iter_rows(named=True):
+        for key, label, d in spec:
+            if key == "success_ci":
+                v = "–" if r["success_ci_lo"] is None else f"[{r['success_ci_lo']:.1f}, {r['success_ci_hi']:.1f}]"
+            else:
+                v = r[key]
+                v = "–" if v is None else (str(v) if d is None else fmt(v, d))
+            cols[label].append(v)
+    body = markdown(pl.DataFrame(cols)) if per_run.height else "_no runs_"
+    return "\n".join([
+        "# Per-run statistics",
+        "",
+        body,
+        "",
+        "From each run's evaluation split (one trial per scenario; the latest file wins if evaluated twice). "
+        "Path: end-effector polyline from FK(q[0]) through ee_pos of every step, mean over trials. "
+        "Jerk²: mean squared joint jerk, forward third difference of [q[0], q_next...] with dt = task.dt, "
+        "mean over trials with ≥ 3 steps. Min clearance: smallest d_obs over all trials. Wilson: 95 % score "
+        "interval on the success rate. Variances: sample (ddof = 1).",
+        "",
+        params.describe(),
+        "",
+    ])
+
+
+def aggregate_markdown(agg: pl.DataFrame, params: ConvergenceParams, reps: int) -> str:
+    metrics = [m for m in METRIC_LABEL if m in set(agg["metric"].to_list())] if agg.height else []
+    cols: dict[str, list[str]] = {"Task": [], "Policy": [], "Metric": [], "n": [], "Mean [95 % CI]": [], "IQM": []}
+    for key, _ in _order(agg.select("task", "algo", "variant").unique()).group_by(
+            ["task", "algo", "variant"], maintain_order=True):
+        task, algo, variant = key
+        g = agg.filter((pl.col("task").eq_missing(task)) & (pl.col("algo").eq_missing(algo))
+                       & (pl.col("variant").eq_missing(variant)))
+        for m in metrics:
+            r = g.filter(pl.col("metric") == m)
+            if r.height == 0:
+                continue
+            r = r.row(0, named=True)
+            d = 0 if m == "convergence_episode" else (1 if m == "jerk_ms" else 3)
+            ci = "" if r["ci_lo"] is None or math.isnan(r["ci_lo"]) else f" [{fmt(r['ci_lo'], d)}, {fmt(r['ci_hi'], d)}]"
+            cols["Task"].append(task or "?")
+            cols["Policy"].append(policy_label(algo, variant))
+            cols["Metric"].append(METRIC_LABEL.get(m, m))
+            cols["n"].append(str(r["n"]))
+            cols["Mean [95 % CI]"].append(fmt(r["mean"], d) + ci)
+            cols["IQM"].append(fmt(r["iqm"], d))
+    body = markdown(pl.DataFrame(cols)) if cols["Task"] else "_no runs_"
+    return "\n".join([
+        "# Across seeds",
+        "",
+        body,
+        "",
+        f"n = runs (seeds) with that metric. Mean over seeds with a 95 % percentile bootstrap CI ({reps} "
+        "resamples of the seeds, stratified by task, seeded numpy Generator; no CI for n = 1). IQM = "
+        "interquartile mean over seeds (scipy trim_mean, 25 % cut each side). rliable's methods, "
+        "reimplemented in tools/stats.py.",
+        "",
+        params.describe(),
+        "",
+    ])
+
+
+def improvement_markdown(poi: pl.DataFrame, params: ConvergenceParams, reps: int) -> str:
+    cols: dict[str, list[str]] = {"Task": [], "Algorithm": [], "Metric": [], "n (improved / traditional)": [],
+                                  "P(improved better) [95 % CI]": []}
+    for r in poi.iter_rows(named=True):
+        ci = "" if r["ci_lo"] is None or math.isnan(r["ci_lo"]) else f" [{r['ci_lo']:.2f}, {r['ci_hi']:.2f}]"
+        cols["Task"].append(r["task"])
+        cols["Algorithm"].append(ALGO_LABEL.get(r["algo"], r["algo"]))
+        lower = r["metric"] in ("steps_mean", "convergence_episode")
+        cols["Metric"].append(METRIC_LABEL.get(r["metric"], r["metric"]) + (" (lower is better)" if lower else ""))
+        cols["n (improved / traditional)"].append(f"{r['n_better']} / {r['n_worse']}")
+        cols["P(improved better) [95 % CI]"].append(f"{r['p_improvement']:.2f}{ci}")
+    body = markdown(pl.DataFrame(cols)) if poi.height else "_needs runs of both the improved and the traditional variant_"
+    return "\n".join([
+        "# Probability of improvement (improved over traditional)",
+        "",
+        body,
+        "",
+        "P(X > Y) over per-seed scores = Mann–Whitney U / (m·n), ties counting ½ (for lower-is-better "
+        "metrics, P(X < Y)); 'all' rows average over tasks. 95 % percentile bootstrap CI "
+        f"({reps} resamples, the seeds of each variant resampled independently within each task).",
+        "",
+        params.describe(),
+        "",
+    ])
+
+
+def write_csv(df: pl.DataFrame, path: Path) -> Path:
+    df.write_csv(path, float_precision=6)
+    return path
+
+
+def write_tables(per_run: pl.DataFrame, agg: pl.DataFrame, poi: pl.DataFrame, out: Path,
+                 params: ConvergenceParams, reps: int) -> list[Path]:
+    """Write table3 / runs / aggregate / improvement as .md and .csv; return the paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t3 = table3(per_run, params)
+    written = []
+    for name, df, md in [
+        ("table3", t3, table3_markdown(t3, params)),
+        ("runs", _order(per_run), runs_markdown(per_run, params)),
+        ("aggregate", _order(agg), aggregate_markdown(agg, params, reps)),
+        ("improvement", poi, improvement_markdown(poi, params, reps)),
+    ]:
+        p = out / f"{name}.md"
+        p.write_text(md)
+        written += [p, write_csv(df, out / f"{name}.csv")]
+    return written
