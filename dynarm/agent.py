@@ -27,9 +27,10 @@ class DynArm(BaseAgent):
     keyframes = dict(zeros=Keyframe(qpos=np.zeros(6), pose=sapien.Pose()))
     joint_names = list(urdf.JOINT_NAMES)
     ee_link_name = "tcp"
-    # Stiff enough that tracking error over one 0.05 s control step stays well under a
-    # millimetre at the tip; damping near critical for the link inertias.
-    stiffness = 1e6
+    # The executed step q + qdot dt must be where the arm is one control step later. A
+    # position drive lags a moving target by about qdot * damping / stiffness: 1e6 / 2e4
+    # left 4e-3 rad; 1e7 / 2e4 tracks to 1e-6 rad away from contacts (tests/test_task.py).
+    stiffness = 1e7
     damping = 2e4
     force_limit = 1e6
 

@@ -168,6 +168,25 @@ class DynArmEnv(BaseEnv):
             raise ValueError(f"rate must be in [0, 1], got {rate.tolist()}")
         self.rate = rate.expand(self.num_envs).clone()
 
+    def set_obstacles(self, pos: torch.Tensor, vel: torch.Tensor | None = None) -> None:
+        """Place the two cylinders now: ``pos`` (N, 2, 3) centres, ``vel`` (N, 2, 3) m/s.
+
+        For scripted scenes and tests; the next ``step`` moves them on from here (training
+        envs of DynArmEnv2 still resample their velocity every step).
+        """
+        pos = torch.as_tensor(pos, dtype=torch.float32, device=self.device).reshape(self.num_envs, 2, 3)
+        vel = torch.zeros_like(pos) if vel is None else torch.as_tensor(vel, dtype=torch.float32, device=self.device)
+        self.obstacle_pos[:] = pos
+        self.obstacle_vel[:] = vel.reshape(self.num_envs, 2, 3)
+        self._obstacle_origin[:] = pos
+        for i, actor in enumerate(self.obstacles):
+            if self.gpu_sim_enabled:
+                actor.set_pose(_pose7(pos[:, i]))
+            else:
+                pose = sapien.Pose(pos[0, i].tolist())
+                actor.set_pose(pose)
+                actor._bodies[0].kinematic_target = pose
+
     def rng_state(self) -> torch.Tensor:
         return self._rng.get_state()
 
@@ -213,7 +232,7 @@ class DynArmEnv(BaseEnv):
         self._obstacle_origin[env_idx] = pos
         for i, actor in enumerate(self.obstacles):
             if self.gpu_sim_enabled:
-                actor.set_pose(_pose7(pos[:, i]))
+                actor.set_pose(_pose7(pos[:, i]))  # ManiSkill writes only the envs being reset
             else:
                 pose = sapien.Pose(pos[0, i].tolist())
                 actor.set_pose(pose)
@@ -427,8 +446,7 @@ class DynArmEnv(BaseEnv):
 
     @property
     def observation_space(self):
-        if self.num_envs == 1:
-            return self.single_observation_space
+        # Batched like the observations themselves, (num_envs, obs_dim), as in ManiSkill.
         return gym.spaces.Box(-np.inf, np.inf, (self.num_envs, self.obs_dim), np.float32)
 
 

@@ -1,6 +1,6 @@
 """``python -m tools.analyze [RUN_DIR_OR_GLOB ...] [--out results]`` — tables and figures.
 
-Default runs: ``datasets/*``. Writes into ``--out`` (created; files of the same name are
+Default runs: every run directory (one with ``config.yaml`` or ``mcap/``) under ``datasets/``. Writes into ``--out`` (created; files of the same name are
 replaced, nothing else is touched):
 
 * ``table3.md/.csv`` (paper Table 3 layout, paper values beside ours), ``runs.md/.csv``,
@@ -10,27 +10,45 @@ replaced, nothing else is touched):
 * ``load_report.txt``: every file or run that could not be read, and every warning.
 
 Exit status: 0 all inputs read; 2 results written but some inputs could not be read
-(listed); 1 nothing to analyse or bad arguments.
+(listed, one line each); 1 nothing to analyse, bad arguments or an unexpected failure (one
+``error:`` line, no traceback; ``DYNARM_DEBUG=1`` shows it).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 from pathlib import Path
 
 import polars as pl
+import torch
 
 from tools.figures import path_figures, training_figures
-from tools.load import TABLES, load
+from tools.load import TABLES, load, scene_config
 from tools.stats import ConvergenceParams, aggregate, improvement, run_stats
 from tools.tables import write_tables
 
 
 def main(argv: list[str] | None = None) -> int:
+    torch.set_num_threads(1)  # only a few forward kinematics; leave the cores to training
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 1
+    except Exception as e:  # one line, not a traceback (see module doc)
+        if os.environ.get("DYNARM_DEBUG"):
+            raise
+        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+
+
+def _main(argv: list[str] | None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tools.analyze", description=__doc__.split("\n\n")[0])
-    ap.add_argument("runs", nargs="*", default=["datasets/*"], help="run directories or globs (default: datasets/*)")
+    ap.add_argument("runs", nargs="*", default=["datasets"],
+                    help="run directories, directories holding runs, or globs (default: datasets)")
     ap.add_argument("--out", default="results", type=Path, help="output directory (default: results)")
     ap.add_argument("--scenario", type=int, default=None,
                     help="evaluation scenario for the path figure (default: smallest one all policies have)")
@@ -53,12 +71,16 @@ def main(argv: list[str] | None = None) -> int:
         # Training steps are the bulk of a run and no statistic needs them: leave them out.
         ds = load(args.runs, tables={"train": ["episodes", "metrics"], "eval": list(TABLES)},
                   use_cache=not args.no_cache, progress=not args.quiet)
+    if not ds.infos:
+        print("error: no run directories found in " + ", ".join(args.runs)
+              + " (a run directory has config.yaml or mcap/; train one with python -m dynarm.train)", file=sys.stderr)
+        return 1
     for e in ds.errors:
         print(f"error: {e}", file=sys.stderr)
     for w in ds.warnings:
         print(f"warning: {w}", file=sys.stderr)
-    if not ds.infos or (ds.episodes.height == 0 and ds.steps.height == 0):
-        print("error: nothing to analyse (no readable runs in " + ", ".join(args.runs) + ")", file=sys.stderr)
+    if ds.episodes.height == 0 and ds.steps.height == 0:
+        print("error: nothing to analyse: no readable recordings in " + ", ".join(args.runs), file=sys.stderr)
         return 1
 
     per_run, notes = run_stats(ds, params)
@@ -73,7 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     written += training_figures(ds.episodes, out, params)
     ev_steps = ds.steps.filter(pl.col("split") == "eval")
     if ev_steps.height:
-        written += path_figures(ev_steps, ds.episodes.filter(pl.col("split") == "eval"), out, args.scenario)
+        radius = {name: (scene_config(info, "eval").get("obstacles") or {}).get("radius")
+                  for name, info in ds.infos.items()}
+        written += path_figures(ev_steps, ds.episodes.filter(pl.col("split") == "eval"), out, args.scenario, radius)
     report = out / "load_report.txt"
     lines = [f"runs: {len(ds.infos)} ({', '.join(sorted(ds.infos))})"]
     lines += [f"error: {e}" for e in ds.errors] + [f"warning: {w}" for w in ds.warnings] + [f"note: {n}" for n in notes]

@@ -29,7 +29,7 @@ from tools.tables import ALGO_LABEL, VARIANT_LABEL, VARIANT_ORDER, policy_label 
 
 VARIANT_COLOR = {"traditional": "tab:red", "guidance_only": "tab:orange", "reward_only": "tab:green",
                  "improved": "tab:blue"}
-OBSTACLE_RADIUS = 0.075  # m (SPEC §2: diameter 0.15 m)
+OBSTACLE_RADIUS = 0.075  # m (SPEC §2: diameter 0.15 m); used only when a run's config lacks it
 GRID_POINTS = 300  # curves are drawn (and bootstrapped) on at most this many episodes
 BAND_REPS = 1000
 
@@ -169,11 +169,13 @@ def pick_scenario(eval_steps: pl.DataFrame) -> int | None:
 
 
 def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Path,
-                 scenario: int | None = None) -> list[Path]:
+                 scenario: int | None = None, radius_by_run: dict[str, float] | None = None) -> list[Path]:
     """Figure 9: x–y paths of one evaluation scenario, per task; panels algo × variant.
 
     Each panel shows the lowest-seed run of that policy which recorded the scenario.
+    ``radius_by_run``: obstacle radius (m) from each run's config (task.obstacles.radius).
     """
+    radius_by_run = radius_by_run or {}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -198,7 +200,7 @@ def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Pat
                 p = p.filter(pl.col("seed").eq_missing(seed))
                 # if evaluated twice, the latest file (as in the statistics)
                 p = p.filter(pl.col("file_index") == p["file_index"].max()).sort("step")
-                _draw_paths(ax, p)
+                _draw_paths(ax, p, radius_by_run.get(p["run"][0]) or OBSTACLE_RADIUS)
                 ep = eval_episodes.filter((pl.col("run") == p["run"][0]) & (pl.col("scenario") == k)
                                           & (pl.col("file_index") == p["file_index"][0]))
                 outcome = ""
@@ -225,17 +227,17 @@ def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Pat
     return written
 
 
-def _draw_paths(ax, p: pl.DataFrame) -> None:
-
+def _draw_paths(ax, p: pl.DataFrame, radius: float) -> None:
     q0 = np.array(p["q"].to_numpy()[:1])  # a writable copy for torch
     start = ee_position(forward_kinematics(torch.as_tensor(q0, dtype=torch.float64))).numpy()[0]
     ee = np.vstack([start, p["ee_pos"].to_numpy()])
     obs = p["obstacle_pos"].to_numpy()  # (T, 2, 3)
     target = p["target_pos"].to_numpy()[-1]
     for o, color, name in [(0, "tab:red", "obstacle 1 centre"), (1, "hotpink", "obstacle 2 centre")]:
+        # dashed circle: the obstacle's outline at the start, solid: at the end
         ax.plot(obs[:, o, 0], obs[:, o, 1], color=color, lw=1.5, label=name)
-        ax.add_patch(Circle(obs[0, o, :2], OBSTACLE_RADIUS, fill=False, ls="--", color=color, lw=0.8))
-        ax.add_patch(Circle(obs[-1, o, :2], OBSTACLE_RADIUS, fill=False, color=color, lw=1.0))
+        ax.add_patch(Circle(obs[0, o, :2], radius, fill=False, ls="--", color=color, lw=0.8))
+        ax.add_patch(Circle(obs[-1, o, :2], radius, fill=False, color=color, lw=1.0))
     ax.plot(ee[:, 0], ee[:, 1], color="tab:blue", lw=1.8, label="end effector")
     ax.plot(*ee[0, :2], "o", color="tab:blue", ms=7, label="start")
     ax.plot(*ee[-1, :2], "x", color="tab:blue", ms=7, mew=2, label="end")

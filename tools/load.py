@@ -22,6 +22,7 @@
 from __future__ import annotations
 
 import glob
+import hashlib
 import json
 import os
 import struct
@@ -61,11 +62,14 @@ __all__ = [
     "load",
     "load_run",
     "polars_schema",
+    "scene_config",
 ]
 
 TABLES = ("steps", "episodes", "metrics")
 RUN_COLUMNS = ("run", "task", "algo", "variant", "seed", "split", "file_index")
-CACHE_VERSION = "1"
+# Bump when the decoding changes; the field tables' hash is part of the key too, so a
+# schema change in dynarm.recording rebuilds every cache without anyone remembering to bump.
+CACHE_VERSION = "2"
 _CACHE_KEY = "dynarm_cache"
 _FIELDS = {"steps": STEP_FIELDS, "episodes": EPISODE_FIELDS, "metrics": METRICS_FIELDS}
 
@@ -110,6 +114,7 @@ class RunInfo:
     seed: int | None
     episodes: int | None
     dt: float | None
+    eval_task: str | None = None  # the task the evaluation split ran on (config eval.task)
     files: dict[str, list[Path]] = field(default_factory=dict)
 
     def row(self) -> dict:
@@ -119,6 +124,7 @@ class RunInfo:
             "algo": self.algo,
             "variant": self.variant,
             "seed": self.seed,
+            "eval_task": self.eval_task,
             "episodes_planned": self.episodes,
             "dt": self.dt,
             "path": str(self.path),
@@ -152,17 +158,32 @@ def _variant(cfg: dict) -> str | None:
 
 
 def _is_run_dir(p: Path) -> bool:
-    return (p / "mcap").is_dir() or (p / "config.yaml").is_file()
+    return (p / "config.yaml").is_file() or (p / "mcap").is_dir()
+
+
+def _run_dirs_under(root: Path) -> list[Path]:
+    """Run directories at any depth under ``root`` (not descending into a run)."""
+    out = []
+    for dirpath, dirnames, _ in os.walk(root):
+        d = Path(dirpath)
+        if d != root and _is_run_dir(d):
+            out.append(d)
+            dirnames[:] = []  # a run's own subdirectories (mcap/, checkpoints/) are not runs
+        else:
+            dirnames[:] = sorted(n for n in dirnames if not n.startswith("."))
+    return sorted(out)
 
 
 def find_runs(patterns: Iterable[str | Path]) -> tuple[list[Path], list[str]]:
-    """Run directories named by paths or globs. A directory that holds run directories
-    (e.g. ``datasets``) stands for its children. Returns (runs, errors)."""
+    """Run directories named by paths or globs. A directory that is not itself a run
+    (e.g. ``datasets``) stands for every run directory below it, at any depth (a run is a
+    directory with ``config.yaml`` or ``mcap/``). Returns (runs, errors)."""
     runs: list[Path] = []
     errors: list[str] = []
     for pat in patterns:
         pat = str(pat)
-        matches = sorted(glob.glob(pat)) if glob.has_magic(pat) else ([pat] if os.path.exists(pat) else [])
+        magic = glob.has_magic(pat)
+        matches = sorted(glob.glob(pat, recursive=True)) if magic else ([pat] if os.path.exists(pat) else [])
         if not matches:
             errors.append(f"{pat}: no such run directory")
             continue
@@ -170,18 +191,19 @@ def find_runs(patterns: Iterable[str | Path]) -> tuple[list[Path], list[str]]:
         for m in matches:
             p = Path(m)
             if not p.is_dir():
-                if not glob.has_magic(pat):
+                if not magic:
                     errors.append(f"{p}: not a directory")
                 continue
             if _is_run_dir(p):
                 runs.append(p)
                 found = True
-            else:
-                kids = sorted(c for c in p.iterdir() if c.is_dir() and _is_run_dir(c))
+            elif not magic or not any(_is_run_dir(a) for a in p.parents):
+                # ("datasets/**" also matches a run's mcap/ and checkpoints/: skip those)
+                kids = _run_dirs_under(p)
                 runs.extend(kids)
                 found = found or bool(kids)
         if not found:
-            errors.append(f"{pat}: no run directories (a run has mcap/ or config.yaml)")
+            errors.append(f"{pat}: no run directories (a run has config.yaml or mcap/)")
     seen, out = set(), []
     for r in runs:
         k = r.resolve()
@@ -229,6 +251,7 @@ def read_run_info(path: Path) -> tuple[RunInfo, list[str]]:
         seed=int(seed) if seed is not None else None,
         episodes=int(episodes) if episodes is not None else None,
         dt=float(dt) if dt is not None else None,
+        eval_task=_get(cfg, "eval.task") or _get(cfg, "task.name"),
         files=files,
     )
     return info, warns
@@ -247,9 +270,14 @@ class FileData:
     from_cache: bool = False
 
 
+_SCHEMA_HASH = hashlib.sha1(
+    json.dumps([STEP_FIELDS, EPISODE_FIELDS, METRICS_FIELDS], sort_keys=True).encode()
+).hexdigest()[:12]
+
+
 def _fingerprint(path: Path) -> dict:
     st = path.stat()
-    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "version": CACHE_VERSION}
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "version": CACHE_VERSION, "schema": _SCHEMA_HASH}
 
 
 def cache_path(mcap_path: Path, table: str) -> Path:
@@ -501,3 +529,21 @@ def load(
 def load_run(path: str | Path, **kw) -> Dataset:
     """One run directory (convenience for tools.replay and notebooks)."""
     return load([str(path)], **kw)
+
+
+def scene_config(info: RunInfo, split: str) -> dict:
+    """The task config whose geometry (obstacles, table) a split of a run was recorded in.
+
+    Training ran in the run's own ``task``. Evaluation ran in ``eval.task``'s scenarios,
+    whose config the eval MCAP does not carry (it stores the run's config), so it is read
+    from ``tasks/<eval.task>.yaml``; if that is missing the run's task stands in.
+    """
+    own = info.config.get("task") if isinstance(info.config.get("task"), dict) else {}
+    if split != "eval" or not info.eval_task or info.eval_task == own.get("name"):
+        return own
+    try:
+        from dynarm.config import load_task_config
+
+        return load_task_config(info.eval_task)
+    except Exception:
+        return own

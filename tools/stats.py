@@ -24,6 +24,11 @@ Per-episode definitions (used by :func:`episode_metrics`):
   third difference ``j_k = (x_{k+3} - 3 x_{k+2} + 3 x_{k+1} - x_k) / dt³`` for k = 0..T-3,
   squared and averaged over joints and k. Episodes shorter than 3 steps have no jerk (null);
 * clearance: the minimum ``d_obs`` over the episode's steps (m).
+
+Per-run evaluation columns (:func:`run_stats`): success / collision / timeout rates (%) over
+the run's evaluation trials, with a Wilson 95 % score interval on the success rate; average
+reward = mean episode return; reward and step variances are population variances (ddof=0,
+as ``dynarm.evaluate``); average steps over all trials, successful or not.
 """
 
 from __future__ import annotations
@@ -278,7 +283,7 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
         e = ev.filter(pl.col("run") == name)
         n = e.height
         row: dict = {"run": name, "task": info.task, "algo": info.algo, "variant": info.variant, "seed": info.seed,
-                     "n_trials": n}
+                     "eval_task": info.eval_task, "n_trials": n}
         if n:
             k = int(e["success"].sum())
             lo, hi = wilson_interval(k, n)
@@ -289,9 +294,12 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
                 success_ci_lo=100.0 * lo,
                 success_ci_hi=100.0 * hi,
                 return_mean=ret.mean(),
-                return_var=ret.var(ddof=1) if n > 1 else None,
+                # Population variances (ddof = 0), as dynarm.evaluate writes to eval/results.json,
+                # so the two never disagree; with the paper's 500 trials the choice moves the
+                # value by 0.2 %.
+                return_var=ret.var(ddof=0),
                 steps_mean=ln.mean(),
-                steps_var=ln.var(ddof=1) if n > 1 else None,
+                steps_var=ln.var(ddof=0),
                 steps_success_mean=e.filter(pl.col("success"))["length"].cast(pl.Float64).mean() if k else None,
                 collision_pct=100.0 * float(e["collision"].sum()) / n,
                 timeout_pct=100.0 * float(e["timeout"].sum()) / n,
@@ -322,7 +330,7 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
         rows.append(row)
     schema = {
         "run": pl.String, "task": pl.String, "algo": pl.String, "variant": pl.String, "seed": pl.Int64,
-        "n_trials": pl.Int64, "success_pct": pl.Float64, "success_ci_lo": pl.Float64, "success_ci_hi": pl.Float64,
+        "eval_task": pl.String, "n_trials": pl.Int64, "success_pct": pl.Float64, "success_ci_lo": pl.Float64, "success_ci_hi": pl.Float64,
         "return_mean": pl.Float64, "return_var": pl.Float64, "steps_mean": pl.Float64, "steps_var": pl.Float64,
         "steps_success_mean": pl.Float64, "collision_pct": pl.Float64, "timeout_pct": pl.Float64,
         "path_length_m": pl.Float64, "jerk_ms": pl.Float64, "clearance_min_m": pl.Float64,

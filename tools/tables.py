@@ -87,18 +87,24 @@ def _order(df: pl.DataFrame) -> pl.DataFrame:
 def table3(per_run: pl.DataFrame, params: ConvergenceParams) -> pl.DataFrame:
     """Paper-Table-3 layout, ours (mean over seeds) beside the paper's numbers."""
     metrics = [c for c, _, _ in TABLE3_COLUMNS] + ["convergence_episode"]
-    g = per_run.group_by("task", "algo", "variant").agg(
+    g = per_run.group_by("task", "eval_task", "algo", "variant").agg(
         pl.len().alias("n_seeds"),
         (pl.col("n_trials") > 0).sum().alias("n_evaluated"),
+        pl.col("n_trials").filter(pl.col("n_trials") > 0).min().alias("trials_min"),
+        pl.col("n_trials").max().alias("trials_max"),
         *[pl.col(m).cast(pl.Float64).mean().alias(m) for m in metrics],
         pl.col("convergence_episode").is_not_null().sum().alias("n_converged"),
         pl.col("conv_window").max().alias("conv_window"),
     )
     rows = []
     for r in _order(g).iter_rows(named=True):
-        paper = PAPER_TABLE3.get((r["algo"], r["variant"])) if r["task"] == PAPER_TASK else None
-        row = {"task": r["task"], "policy": policy_label(r["algo"], r["variant"]), "algo": r["algo"],
-               "variant": r["variant"], "n_seeds": r["n_seeds"], "n_evaluated": r["n_evaluated"]}
+        # The paper's Table 3 is evaluated on Environment 2: its numbers go beside every row
+        # evaluated there (the training task is a column of its own, so a policy trained on
+        # Env1 and evaluated on Env2 is visibly not the paper's setting).
+        paper = PAPER_TABLE3.get((r["algo"], r["variant"])) if r["eval_task"] == PAPER_TASK else None
+        row = {"task": r["task"], "eval_task": r["eval_task"], "policy": policy_label(r["algo"], r["variant"]),
+               "algo": r["algo"], "variant": r["variant"], "n_seeds": r["n_seeds"], "n_evaluated": r["n_evaluated"],
+               "trials_min": r["trials_min"], "trials_max": r["trials_max"]}
         for i, (c, _, _) in enumerate(TABLE3_COLUMNS):
             row[c] = r[c]
             row["paper_" + c] = paper[i] if paper else None
@@ -108,8 +114,9 @@ def table3(per_run: pl.DataFrame, params: ConvergenceParams) -> pl.DataFrame:
         row["conv_window"] = r["conv_window"]
         row["conv_band_frac"] = params.band
         rows.append(row)
-    schema = {"task": pl.String, "policy": pl.String, "algo": pl.String, "variant": pl.String,
-              "n_seeds": pl.Int64, "n_evaluated": pl.Int64}
+    schema = {"task": pl.String, "eval_task": pl.String, "policy": pl.String, "algo": pl.String,
+              "variant": pl.String, "n_seeds": pl.Int64, "n_evaluated": pl.Int64, "trials_min": pl.Int64,
+              "trials_max": pl.Int64}
     for c, _, _ in TABLE3_COLUMNS:
         schema[c] = pl.Float64
         schema["paper_" + c] = pl.Float64
@@ -144,16 +151,19 @@ def markdown(df: pl.DataFrame) -> str:
 
 
 def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
-    cols: dict[str, list[str]] = {"Task": [], "Policy": [], "n": []}
+    cols: dict[str, list[str]] = {"Trained on": [], "Evaluated on": [], "Policy": [], "Seeds": [], "Trials": []}
     for _, label, _ in TABLE3_COLUMNS:
         cols[label] = []
         cols[label + " (paper)"] = []
     cols["Convergence ep."] = []
     cols["Convergence ep. (paper)"] = []
     for r in t3.iter_rows(named=True):
-        cols["Task"].append(r["task"] or "?")
+        cols["Trained on"].append(r["task"] or "?")
+        cols["Evaluated on"].append(r["eval_task"] or "?")
         cols["Policy"].append(r["policy"])
-        cols["n"].append(f"{r['n_evaluated']}/{r['n_seeds']}")
+        cols["Seeds"].append(f"{r['n_evaluated']}/{r['n_seeds']}")
+        lo, hi = r["trials_min"], r["trials_max"]
+        cols["Trials"].append("–" if not hi else (str(hi) if lo == hi else f"{lo}–{hi}"))
         for c, label, d in TABLE3_COLUMNS:
             cols[label].append(fmt(r[c], d))
             cols[label + " (paper)"].append(fmt(r["paper_" + c], d))
@@ -169,11 +179,12 @@ def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
         "",
         body,
         "",
-        "Ours: mean over seeds of each run's 500-trial evaluation (n = evaluated runs / runs; CIs in "
-        "aggregate.md). Average reward = mean episode return; variances are sample variances (ddof = 1) "
-        "over a run's trials; average steps over all trials (successful or not). Paper: Table 3 "
-        "(Environment 2, 500 trials) and §4.2 for convergence; paper values are given for DynArmEnv2 rows "
-        "only, convergence also for DynArmEnv1.",
+        "Ours: mean over seeds of each run's evaluation (Seeds = evaluated runs / runs; Trials = evaluation "
+        "trials per run; CIs in aggregate.md, Wilson intervals per run in runs.md). Average reward = mean "
+        "episode return; variances are population variances (ddof = 0, as eval/results.json) over a run's "
+        "trials; average steps over all trials (successful or not). Paper: Table 3 (policies trained and "
+        "evaluated on DynArmEnv2, 500 trials), shown beside every row evaluated on DynArmEnv2; convergence "
+        "from the paper's §4.2 (read off its Figure 7) for the training task.",
         "",
         params.describe(windows[0] if len(windows) == 1 else None)
         + (f" Windows used: {', '.join(map(str, windows))}." if len(windows) > 1 else ""),
@@ -212,7 +223,7 @@ def runs_markdown(per_run: pl.DataFrame, params: ConvergenceParams) -> str:
         "Path: end-effector polyline from FK(q[0]) through ee_pos of every step, mean over trials. "
         "Jerk²: mean squared joint jerk, forward third difference of [q[0], q_next...] with dt = task.dt, "
         "mean over trials with ≥ 3 steps. Min clearance: smallest d_obs over all trials. Wilson: 95 % score "
-        "interval on the success rate. Variances: sample (ddof = 1).",
+        "interval on the success rate. Variances: population (ddof = 0, as eval/results.json).",
         "",
         params.describe(),
         "",

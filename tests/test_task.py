@@ -1,0 +1,395 @@
+"""The task definition (issue 2): arm model, URDF in SAPIEN, rewards, env contract."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from dynarm import arm, rewards
+from dynarm.config import ConfigError, load_task_config
+from dynarm.envs import make_env
+
+torch.set_num_threads(1)  # small tensors: one thread is ~100x faster than two here
+
+
+@pytest.fixture(scope="module")
+def env2():
+    env = make_env("DynArmEnv2")
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def env1():
+    env = make_env("DynArmEnv1", guidance=False, adaptive_reward=False)
+    yield env
+    env.close()
+
+
+def random_q(rng: np.random.Generator, n: int) -> np.ndarray:
+    lo, hi = arm.Q_MIN.numpy(), arm.Q_MAX.numpy()
+    return rng.uniform(lo, hi, size=(n, 6))
+
+
+# ------------------------------------------------------------------ kinematics
+def numpy_dh_frames(q: np.ndarray) -> list[np.ndarray]:
+    """Independent plain-numpy DH product (standard convention), straight from SPEC §1's table."""
+    deg = math.pi / 180
+    table = [  # offset, d, a, alpha
+        (0.0, 0.0, 0.0, -90 * deg),
+        (-90 * deg, -0.1265, 0.726, 0.0),
+        (180 * deg, -0.096, 0.0, 90 * deg),
+        (0.0, 0.6305, 0.0, 90 * deg),
+        (0.0, 0.091, 0.0, -90 * deg),
+        (0.0, 0.122, 0.0, 0.0),
+    ]
+    T = np.eye(4)
+    out = [T]
+    for qi, (off, d, a, al) in zip(q, table):
+        th = qi + off
+        A = np.array([
+            [math.cos(th), -math.sin(th) * math.cos(al), math.sin(th) * math.sin(al), a * math.cos(th)],
+            [math.sin(th), math.cos(th) * math.cos(al), -math.cos(th) * math.sin(al), a * math.sin(th)],
+            [0, math.sin(al), math.cos(al), d],
+            [0, 0, 0, 1],
+        ])
+        T = T @ A
+        out.append(T)
+    return out
+
+
+def test_fk_at_zero_matches_spec():
+    tip = arm.ee_position(arm.forward_kinematics(torch.zeros(1, 6, dtype=torch.float64)))[0]
+    assert torch.allclose(tip, torch.tensor([0.7525, -0.3135, 0.726], dtype=torch.float64), atol=1e-9)
+
+
+def test_sapien_link_poses_equal_numpy_dh(env2):
+    """The generated URDF, loaded by SAPIEN, puts every link where the DH table says."""
+    rng = np.random.default_rng(0)
+    links = env2.agent.robot.links_map
+    worst = 0.0
+    for q in random_q(rng, 25):
+        env2.agent.robot.set_qpos(torch.tensor(q[None], dtype=torch.float32))
+        q_sim = env2.agent.robot.get_qpos()[0].double().numpy()  # what SAPIEN holds (float32)
+        frames = numpy_dh_frames(q_sim)
+        for i in range(1, 7):  # URDF link i sits at the origin of DH frame i-1
+            p = links[f"link{i}"].pose.p[0].double().numpy()
+            worst = max(worst, float(np.abs(p - frames[i - 1][:3, 3]).max()))
+        tcp = links["tcp"].pose
+        worst = max(worst, float(np.abs(tcp.p[0].double().numpy() - frames[6][:3, 3]).max()))
+        R = _quat_wxyz_to_matrix(tcp.q[0].double().numpy())
+        assert np.abs(R - frames[6][:3, :3]).max() < 1e-5
+    print(f"max |SAPIEN link position - numpy DH| = {worst:.2e} m")
+    assert worst <= 1e-5
+
+
+def _quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def test_torch_fk_equals_numpy_dh():
+    rng = np.random.default_rng(1)
+    q = random_q(rng, 50)
+    frames = arm.forward_kinematics(torch.tensor(q)).numpy()
+    for k in range(len(q)):
+        ref = numpy_dh_frames(q[k])
+        for i in range(7):
+            assert np.abs(frames[k, i] - ref[i]).max() < 1e-12
+
+
+def test_jacobian_against_finite_differences():
+    rng = np.random.default_rng(2)
+    q = torch.tensor(random_q(rng, 20))
+    J = arm.geometric_jacobian(arm.forward_kinematics(q))
+    h = 1e-6
+    for j in range(6):
+        dq = torch.zeros_like(q)
+        dq[:, j] = h
+        fp, fm = arm.forward_kinematics(q + dq), arm.forward_kinematics(q - dq)
+        dp = (arm.ee_position(fp) - arm.ee_position(fm)) / (2 * h)
+        assert torch.allclose(J[:, :3, j], dp, atol=1e-7)
+        # angular part: dR R^T is skew(omega)
+        dR = (fp[:, -1, :3, :3] - fm[:, -1, :3, :3]) / (2 * h)
+        W = dR @ arm.forward_kinematics(q)[:, -1, :3, :3].transpose(1, 2)
+        omega = torch.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], dim=-1)
+        assert torch.allclose(J[:, 3:, j], omega, atol=1e-7)
+
+
+@pytest.mark.parametrize("orientation", [False, True])
+def test_qdot_inv_reaches_a_reachable_target(orientation):
+    """Integrating qdot_inv alone brings the tip onto targets the arm can reach."""
+    c = load_task_config("DynArmEnv2")
+    rng = np.random.default_rng(3)
+    q0 = torch.tensor(c["start"]["q"], dtype=torch.float64).expand(8, 6).clone()
+    q_goal = q0 + torch.tensor(rng.uniform(-0.4, 0.4, size=(8, 6)))
+    target = arm.ee_position(arm.forward_kinematics(q_goal))
+    q = q0.clone()
+    R_hold = arm.forward_kinematics(q0)[:, -1, :3, :3] if orientation else None
+    for _ in range(300):
+        qdot = arm.dls_velocity(arm.forward_kinematics(q), target, gain=3.0, v_max=1.0, damping=0.05, qdot_max=1.0,
+                                orientation_target=R_hold)
+        assert qdot.abs().max() <= 1.0 + 1e-9
+        q = q + 0.05 * qdot
+    err = (arm.ee_position(arm.forward_kinematics(q)) - target).norm(dim=-1)
+    assert err.max() < 1e-3, err
+
+
+def test_ik_only_in_the_env_reaches_target_without_obstacles():
+    env = make_env("DynArmEnv1", **{"obstacles.centres": [[3.0, 3.0, 0.3], [3.0, -3.0, 0.3]]})
+    try:
+        env.set_rate(0.0)
+        for seed in range(3):
+            env.reset(seed=seed)
+            for t in range(100):
+                _, _, term, trunc, info = env.step(torch.zeros(6))
+                if term.any() or trunc.any():
+                    break
+            assert bool(info["success"][0]), f"seed {seed}: d_tar {float(info['d_tar'][0]):.3f} after {t + 1} steps"
+    finally:
+        env.close()
+
+
+# ------------------------------------------------------------------ reward terms (hand values)
+def t(*v):
+    return torch.tensor(v, dtype=torch.float32)
+
+
+def test_r_target_outside_and_inside_delta():
+    # outside delta (0.1): plain progress; inside: progress * delta / d_tar
+    out = rewards.r_target(t(0.50, 0.08, 0.30), t(0.40, 0.05, 0.35), delta=0.1)
+    assert torch.allclose(out, t(0.10, 0.03 * 0.1 / 0.05, -0.05), atol=1e-6)
+
+
+def test_r_avoid_r_done_r_energy_beta():
+    assert torch.allclose(rewards.r_avoid(t(0.0, 1.0, -0.2), rho=2.0), t(-1.0, -0.25, -1.0))
+    done = rewards.r_done(torch.tensor([True, False, True, False]), torch.tensor([False, True, True, False]), 30.0, -15.0)
+    assert torch.equal(done, t(30.0, -15.0, -15.0, 0.0))
+    qdot = torch.tensor([[1.0, 0, 0, 0, 0, 0], [0.5, -0.5, 0, 0, 0, 2.0]])
+    e = rewards.r_energy(qdot)
+    assert torch.allclose(e, t(-math.tanh(1.0), -(2 * math.tanh(0.25) + math.tanh(4.0))))
+    b = rewards.beta(t(0.2, 0.0, 1.0), k_o=5.0, d_b=0.2)
+    assert torch.allclose(b, t(0.5, (math.tanh(-1.0) + 1) / 2, (math.tanh(4.0) + 1) / 2))
+
+
+def test_rate_schedule():
+    assert rewards.guidance_rate(0, 5000) == 0.0
+    assert rewards.guidance_rate(5000, 5000) == 1.0
+    assert rewards.guidance_rate(99, 9999) == pytest.approx(0.5)  # ln 100 / ln 10000
+    assert rewards.guidance_rate(20000, 5000) == 1.0
+    vals = [rewards.guidance_rate(e, 100) for e in range(101)]
+    assert all(a < b for a, b in zip(vals, vals[1:]))
+
+
+def test_info_reward_is_the_blend_of_its_terms(env2):
+    _, info = env2.reset(seed=5)
+    env2.set_rate(0.5)
+    delta, a_max = env2.cfg["reward"]["delta"], env2.cfg["a_max"]
+    for _ in range(20):
+        d_tar_before = info["d_tar"]
+        _, reward, term, trunc, info = env2.step(torch.rand(6) * 2 - 1)
+        # executed velocity = the guided blend (paper eqs. 15-17), slowed inside delta
+        g = torch.clamp(d_tar_before / delta, max=1.0)[:, None]
+        blend = (info["qdot_inv"] * 0.5 + info["action"] * a_max * 0.5) * g
+        assert torch.allclose(info["qdot"], blend, atol=1e-4)
+        b = info["beta"]
+        expect = b * (info["R_target"] + info["R_avoid"] + info["R_done"]) + (1 - b) * info["R_energy"]
+        assert torch.allclose(reward, expect, atol=1e-6)
+        assert torch.allclose(info["R_t"], info["R_target"] + info["R_avoid"] + info["R_done"])
+        # the stiff PD drive puts the arm at q + qdot dt (unless a contact holds it back)
+        if not info["collision"].any():
+            q_next = info["q"] + info["qdot"] * env2.dt
+            assert torch.allclose(q_next, info["q_next"], atol=1e-4)
+        if term.any() or trunc.any():
+            env2.reset()
+
+
+# ------------------------------------------------------------------ collision: contacts vs analytic distance
+def _place_obstacle_at_clearance(env, s: float) -> float:
+    """Move obstacle 0 horizontally toward the arm until the analytic clearance is s."""
+    frames = arm.forward_kinematics(env.agent.robot.get_qpos().double()).float()
+    far = torch.tensor(env.cfg["obstacles"]["centres"], dtype=torch.float32)[None]
+    seg = arm.capsule_segments(frames)[0]
+    # direction: from obstacle 0 toward the arm's nearest segment midpoint, horizontally
+    mids = seg.mean(dim=1)
+    k = int(torch.argmin((mids - far[0, 0]).norm(dim=-1)))
+    direction = mids[k] - far[0, 0]
+    direction[2] = 0
+    direction = direction / direction.norm()
+
+    def clearance(alpha: float) -> float:
+        pos = far.clone()
+        pos[0, 0] = far[0, 0] + alpha * direction
+        env.obstacle_pos[:] = pos  # _distances reads obstacle_pos
+        return float(env._distances(frames).flatten(1).amin(dim=1)[0])
+
+    lo, hi = -0.5, 0.6  # clearance(lo) > s > clearance(hi)
+    assert clearance(lo) > s > clearance(hi)
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if clearance(mid) > s else (lo, mid)
+    pos = far.clone()
+    pos[0, 0] = far[0, 0] + lo * direction
+    env.set_obstacles(pos)
+    return clearance(lo)
+
+
+@pytest.mark.parametrize("s", [0.02, 0.005, -0.005, -0.02])
+def test_contact_collision_agrees_with_analytic_distance(env1, s):
+    """PhysX contacts (arm link vs cylinder) flag collision exactly when d_obs says contact."""
+    rng = np.random.default_rng(7)
+    q_start = torch.tensor(env1.cfg["start"]["q"])
+    for trial in range(4):
+        env1.reset(seed=trial)
+        q = q_start + torch.tensor(rng.uniform(-0.05, 0.05, 6), dtype=torch.float32)
+        env1.agent.robot.set_qpos(q[None])
+        env1.agent.robot.set_qvel(torch.zeros(1, 6))
+        env1.agent.controller.reset()
+        env1._frames = arm.forward_kinematics(env1.agent.robot.get_qpos())
+        got = _place_obstacle_at_clearance(env1, s)
+        assert got == pytest.approx(s, abs=1e-4)
+        # hold still: zero action, traditional execution (env1 fixture has guidance off)
+        _, _, _, _, info = env1.step(torch.zeros(6))
+        d = float(info["d_obs"][0]) if s > 0 else s
+        assert bool(info["collision"][0]) == (s < 0), f"s={s} d_obs={d:.4f} collision={bool(info['collision'][0])}"
+        if s > 0:
+            assert float(info["d_obs"][0]) == pytest.approx(s, abs=2e-3)
+
+
+def test_table_contact_is_a_collision(env1):
+    """Pressing the torch down through the table top is a collision too."""
+    env1.reset(seed=0)
+    c = env1.cfg
+    # Move the obstacles out of the way, then drive the tip down with the IK velocity.
+    env1.set_obstacles(torch.tensor([[[3.0, 3.0, 0.3], [3.0, -3.0, 0.3]]]))
+    env1.target[:] = torch.tensor([1.10, -0.60, c["table"]["top_z"] - 0.1])
+    collided = False
+    for _ in range(60):
+        frames = arm.forward_kinematics(env1.agent.robot.get_qpos())
+        qdot = arm.dls_velocity(frames, env1.target, gain=3.0, v_max=0.5, damping=0.05, qdot_max=1.0)
+        _, _, term, _, info = env1.step(qdot / c["a_max"])
+        if bool(info["collision"][0]):
+            collided = True
+            break
+    assert collided
+    assert float(info["ee_pos"][0, 2]) < c["table"]["top_z"] + 0.03
+
+
+# ------------------------------------------------------------------ env contract
+def test_spaces_and_shapes(env2):
+    assert env2.single_action_space.shape == (6,)
+    assert float(env2.single_action_space.low.min()) == -1.0 and float(env2.single_action_space.high.max()) == 1.0
+    assert env2.single_observation_space.shape == (12,)
+    obs, info = env2.reset(seed=0)
+    assert obs.shape == (1, 12) and obs.dtype == torch.float32
+    obs, reward, term, trunc, info = env2.step(torch.zeros(1, 6))
+    assert obs.shape == (1, 12) and reward.shape == (1,) and term.dtype == torch.bool and trunc.dtype == torch.bool
+    for key, shape in dict(q=(1, 6), qdot_inv=(1, 6), qdot=(1, 6), action=(1, 6), ee_pos=(1, 3), target_pos=(1, 3),
+                           obstacle_pos=(1, 2, 3), d_tar=(1,), d_obs=(1,), collision=(1,), R_target=(1,), R_avoid=(1,),
+                           R_done=(1,), R_energy=(1,), beta=(1,), rate=(1,)).items():
+        assert tuple(info[key].shape) == shape, key
+    ext = make_env("DynArmEnv2", obs_mode="extended")
+    try:
+        assert ext.reset(seed=0)[0].shape == (1, 24)
+    finally:
+        ext.close()
+
+
+def test_gym_make_registered():
+    env = gym.make("DynArmEnv2-v1", num_envs=1, a_max=0.5)
+    try:
+        assert env.unwrapped.cfg["a_max"] == 0.5
+        obs, _ = env.reset(seed=0)
+        assert obs.shape == (1, 12)
+    finally:
+        env.close()
+
+
+def _rollout(env, seed: int, steps: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    obs, _ = env.reset(seed=seed)
+    env.set_rate(0.5)
+    out = [obs]
+    for _ in range(steps):
+        obs, _, term, trunc, _ = env.step(torch.rand(1, 6, generator=g) * 2 - 1)
+        out.append(obs)
+        if term.any() or trunc.any():
+            obs, _ = env.reset()
+            out.append(obs)
+    return torch.cat(out)
+
+
+def test_determinism_same_seed_same_observations(env2):
+    a = _rollout(env2, 11, 200)
+    b = _rollout(env2, 11, 200)
+    c = _rollout(env2, 12, 200)
+    assert torch.equal(a, b)
+    assert not torch.equal(a[: min(len(a), len(c))], c[: min(len(a), len(c))])
+
+
+def test_eval_scenarios_are_fixed(env2):
+    obs_a, _ = env2.reset(options={"scenario": torch.tensor([17])})
+    pos_a = env2.obstacle_pos.clone()
+    env2.reset(seed=99)
+    obs_b, _ = env2.reset(options={"scenario": torch.tensor([17])})
+    assert torch.equal(obs_a, obs_b) and torch.equal(pos_a, env2.obstacle_pos)
+    speed = env2.obstacle_vel[0].norm(dim=-1)
+    lo, hi = env2.cfg["eval"]["speed"]
+    assert torch.all((speed >= lo - 1e-6) & (speed <= hi + 1e-6))
+
+
+# ------------------------------------------------------------------ bad input
+def test_unknown_task():
+    with pytest.raises(ConfigError, match="unknown task"):
+        make_env("DynArmEnv3")
+
+
+@pytest.mark.parametrize("override, match", [
+    ({"dt": "fast"}, "dt"),
+    ({"dt": -0.05}, "dt"),
+    ({"reward.eta": 0.0}, "eta"),
+    ({"obs_mode": "pixels"}, "obs_mode"),
+    ({"no_such_key": 1}, "no_such_key"),
+    ({"obstacles.centres": [[1, 2, 3]]}, "centres"),
+])
+def test_bad_parameters(override, match):
+    with pytest.raises(ConfigError, match=match):
+        make_env("DynArmEnv2", **override)
+
+
+def test_bad_actions(env2):
+    env2.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN"):
+        env2.step(torch.tensor([0.0, float("nan"), 0, 0, 0, 0]))
+    with pytest.raises(ValueError, match="shape"):
+        env2.step(torch.zeros(5))
+    with pytest.raises(ValueError, match="rate"):
+        env2.set_rate(1.5)
+
+
+# ------------------------------------------------------------------ benchmark sanity (SPEC §2)
+def test_ik_only_controller_is_not_enough():
+    """IK alone (rate = 0) must solve some but not all of the 100 DynArmEnv2 eval scenarios."""
+    env = make_env("DynArmEnv2")
+    try:
+        env.set_rate(0.0)
+        successes = 0
+        for k in range(100):
+            env.reset(options={"scenario": torch.tensor([k])})
+            while True:
+                _, _, term, trunc, info = env.step(torch.zeros(6))
+                if term.any() or trunc.any():
+                    break
+            successes += int(info["success"][0])
+    finally:
+        env.close()
+    print(f"IK-only success on 100 DynArmEnv2 eval scenarios: {successes}%")
+    assert 20 <= successes <= 80
