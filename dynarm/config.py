@@ -38,6 +38,7 @@ RANGES = {
     "obstacles.train_speed_max": (0.0, None, True),
     "obstacles.box_half_width": (0.0, None, True),
     "start.train_half_range": (0.0, None, True),
+    "start.min_clearance": (0.0, None, True),
     "eval.start_half_range": (0.0, None, True),
     "eval.obstacle_offset": (0.0, None, True),
     "table.hole_half_width": (0.0, None, False),

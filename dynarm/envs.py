@@ -203,6 +203,22 @@ class DynArmEnv(BaseEnv):
         """Uniform [-1, 1) from the task's own CPU generator (same draws on every backend)."""
         return (2 * torch.rand(*shape, generator=self._rng, dtype=torch.float64) - 1).to(self.device, torch.float32)
 
+    def _perturbed_start(self, obstacle_pos: torch.Tensor, half_range: float) -> torch.Tensor:
+        """Nominal start plus a uniform perturbation, redrawn until the arm is
+        ``start.min_clearance`` clear of obstacles and table (a start in contact would end
+        the episode before the policy acts). 16 candidates per env are always drawn, so the
+        random stream does not depend on which are accepted; none clear -> nominal q."""
+        k, tries = obstacle_pos.shape[0], 16
+        q_nom = torch.tensor(self.cfg["start"]["q"], device=self.device)
+        cand = q_nom + self._rand(k, tries, 6) * half_range
+        cand = torch.clamp(cand, self._q_min, self._q_max)
+        pos = obstacle_pos[:, None].expand(k, tries, 2, 3).reshape(-1, 2, 3)
+        ok = (geometry.start_clearance(cand.reshape(-1, 6), pos, self.cfg) >= self.cfg["start"]["min_clearance"])
+        ok = torch.cat([ok.view(k, tries).to(self.device), torch.ones(k, 1, dtype=torch.bool, device=self.device)], 1)
+        first = torch.argmax(ok.int(), dim=1)  # first accepted candidate; index `tries` = nominal
+        cand = torch.cat([cand, q_nom.expand(k, 1, 6)], dim=1)
+        return cand[torch.arange(k, device=self.device), first]
+
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         c, k, dev = self.cfg, len(env_idx), self.device
         scenario = options.get("scenario")
@@ -216,11 +232,11 @@ class DynArmEnv(BaseEnv):
             self._scenario[env_idx] = torch.as_tensor(scenario, device=dev).reshape(-1)
             self._eval_mode[env_idx] = True
         else:
-            q0 = torch.tensor(c["start"]["q"], device=dev) + self._rand(k, 6) * c["start"]["train_half_range"]
+            pos, vel = self._centres0[env_idx].clone(), torch.zeros(k, 2, 3, device=dev)
+            q0 = self._perturbed_start(pos, c["start"]["train_half_range"])
             target = torch.tensor(c["target"]["nominal"], device=dev) + self._rand(k, 3) * torch.tensor(
                 c["target"]["train_half_range"], device=dev
             )
-            pos, vel = self._centres0[env_idx].clone(), torch.zeros(k, 2, 3, device=dev)
             self._scenario[env_idx] = -1
             self._eval_mode[env_idx] = False
         q0 = torch.clamp(q0, self._q_min, self._q_max)

@@ -61,3 +61,27 @@ def arm_obstacle_distance(
 ) -> torch.Tensor:
     """Signed surface distance of capsules to cylinders: (N, C, M). Negative = penetration."""
     return segment_cylinder_distance(seg, centre, radius, half_height) - seg_radii[None, :, None]
+
+
+def table_clearance(seg: torch.Tensor, seg_radii: torch.Tensor, table: dict, samples: int = 21) -> torch.Tensor:
+    """(N,) smallest height of the capsules' surfaces above the table top, ignoring the
+    part of the arm over the square opening around the base (where the pedestal stands)."""
+    t = torch.linspace(0, 1, samples, dtype=seg.dtype, device=seg.device)
+    pts = seg[:, :, None, 0] + t[None, None, :, None] * (seg[:, :, None, 1] - seg[:, :, None, 0])
+    h = table["hole_half_width"]
+    over_hole = (pts[..., 0].abs() < h) & (pts[..., 1].abs() < h)
+    z = pts[..., 2] - seg_radii.to(seg.dtype)[None, :, None] - table["top_z"]
+    return torch.where(over_hole, torch.full_like(z, 9.0), z).flatten(1).amin(1)
+
+
+def start_clearance(q: torch.Tensor, obstacle_pos: torch.Tensor, cfg: dict) -> torch.Tensor:
+    """(N,) clearance of configurations q (N, 6) from the cylinders at obstacle_pos (N, 2, 3)
+    and from the table: what a start configuration must keep (``start.min_clearance``)."""
+    from dynarm import arm  # geometry stays importable on its own
+
+    frames = arm.forward_kinematics(q.double())
+    seg = arm.capsule_segments(frames)
+    radii = arm.CAPSULE_RADII.to(seg.device)
+    o = cfg["obstacles"]
+    d_obs = arm_obstacle_distance(seg, radii, obstacle_pos.double(), o["radius"], o["height"] / 2).flatten(1).amin(1)
+    return torch.minimum(d_obs, table_clearance(seg, radii, cfg["table"]))

@@ -53,10 +53,13 @@ target:
   train_half_range: [0.05, 0.05, 0.0]   # training: uniform around nominal, per axis
 
 start:
-  # Torch tip at (1.10, -0.60, 0.30), beyond the obstacles from the target; found by
-  # `python -m tools.find_start`: 0.079 m clear of the obstacles, 0.2 rad from the nearest joint limit.
-  q: [-0.389, 0.885, -0.498, -1.368, 1.029, 0.0]
-  train_half_range: 0.05       # training: uniform per-joint perturbation
+  # Torch tip at (1.10, -0.52, 0.30), beyond the obstacles from the target (the straight path to the
+  # nominal target passes 0.085 m from obstacle 0's centre); found by
+  # `python -m tools.find_start --tip 1.10 -0.52 0.30`: 0.028 m clear of the obstacles, 0.022 m of the
+  # table, 0.2 rad from the nearest joint limit (joint 6 turns the torch about its own axis: set to 0).
+  q: [-0.338, 0.871, -0.454, -1.369, 1.273, 0.0]
+  train_half_range: 0.05       # training: uniform per-joint perturbation ...
+  min_clearance: 0.01          # ... redrawn (up to 16 times, then the nominal q) until the arm is this far from obstacles and table
 
 eval:                          # fixed seeded scenarios (SPEC §5): scenario_seed + index -> the same scenario everywhere
   scenario_seed: 20250416

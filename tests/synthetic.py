@@ -126,12 +126,19 @@ def learning_curve(n: int, *, start: float = -10.0, end: float = 10.0, tau: floa
 
 
 def config(task="DynArmEnv2", algo="sac", variant="improved", seed=0, episodes=20, dt=0.05) -> dict:
+    # The keys tools read (a real run's config.yaml has many more): task geometry for the
+    # replay and figures, eval.task for the table, the identity of the run.
     return {
-        "task": {"name": task, "dt": dt, "delta": 0.1, "eta": 0.05},
+        "task": {
+            "name": task, "dt": dt, "reward": {"delta": 0.1, "eta": 0.05},
+            "obstacles": {"radius": 0.075, "height": 0.3, "centres": OBSTACLES0.tolist()},
+            "table": {"top_z": 0.15, "thickness": 0.05, "x": [-0.7, 1.7], "y": [-1.3, 0.9], "hole_half_width": 0.3},
+        },
         "algo": {"name": algo},
         "variant": variant,
         "seed": seed,
         "episodes": episodes,
+        "eval": {"task": task, "trials": 4},
     }
 
 

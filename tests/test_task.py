@@ -214,52 +214,47 @@ def test_info_reward_is_the_blend_of_its_terms(env2):
 
 # ------------------------------------------------------------------ collision: contacts vs analytic distance
 def _place_obstacle_at_clearance(env, s: float) -> float:
-    """Move obstacle 0 horizontally toward the arm until the analytic clearance is s."""
+    """Move obstacle 0 horizontally toward the arm until its analytic clearance is s
+    (obstacle 1 is parked far away). Returns the clearance reached."""
     frames = arm.forward_kinematics(env.agent.robot.get_qpos().double()).float()
-    far = torch.tensor(env.cfg["obstacles"]["centres"], dtype=torch.float32)[None]
+    pos = torch.tensor(env.cfg["obstacles"]["centres"], dtype=torch.float32)[None]
+    pos[0, 1] = torch.tensor([3.0, 3.0, 0.3])
+    start = pos[0, 0].clone()
     seg = arm.capsule_segments(frames)[0]
-    # direction: from obstacle 0 toward the arm's nearest segment midpoint, horizontally
-    mids = seg.mean(dim=1)
-    k = int(torch.argmin((mids - far[0, 0]).norm(dim=-1)))
-    direction = mids[k] - far[0, 0]
+    # aim at the nearest point of the arm at the obstacle's height band
+    pts = (seg[:, 0, None] + torch.linspace(0, 1, 50)[None, :, None] * (seg[:, 1] - seg[:, 0])[:, None]).reshape(-1, 3)
+    band = pts[(pts[:, 2] - start[2]).abs() < env.cfg["obstacles"]["height"] / 2]
+    aim = band[torch.argmin((band[:, :2] - start[:2]).norm(dim=-1))]
+    direction = aim - start
     direction[2] = 0
-    direction = direction / direction.norm()
+    length = float(direction.norm())
+    direction = direction / length
 
     def clearance(alpha: float) -> float:
-        pos = far.clone()
-        pos[0, 0] = far[0, 0] + alpha * direction
+        pos[0, 0] = start + alpha * direction
         env.obstacle_pos[:] = pos  # _distances reads obstacle_pos
-        return float(env._distances(frames).flatten(1).amin(dim=1)[0])
+        return float(env._distances(frames)[0, :, 0].min())
 
-    lo, hi = -0.5, 0.6  # clearance(lo) > s > clearance(hi)
+    lo, hi = -0.3, length  # clearance decreases from lo to hi (the centre on the arm)
     assert clearance(lo) > s > clearance(hi)
-    for _ in range(60):
+    for _ in range(50):
         mid = (lo + hi) / 2
         lo, hi = (mid, hi) if clearance(mid) > s else (lo, mid)
-    pos = far.clone()
-    pos[0, 0] = far[0, 0] + lo * direction
+    got = clearance(lo)
     env.set_obstacles(pos)
-    return clearance(lo)
+    return got
 
 
 @pytest.mark.parametrize("s", [0.02, 0.005, -0.005, -0.02])
 def test_contact_collision_agrees_with_analytic_distance(env1, s):
     """PhysX contacts (arm link vs cylinder) flag collision exactly when d_obs says contact."""
-    rng = np.random.default_rng(7)
-    q_start = torch.tensor(env1.cfg["start"]["q"])
     for trial in range(4):
-        env1.reset(seed=trial)
-        q = q_start + torch.tensor(rng.uniform(-0.05, 0.05, 6), dtype=torch.float32)
-        env1.agent.robot.set_qpos(q[None])
-        env1.agent.robot.set_qvel(torch.zeros(1, 6))
-        env1.agent.controller.reset()
-        env1._frames = arm.forward_kinematics(env1.agent.robot.get_qpos())
+        env1.reset(seed=trial)  # a perturbed start, clear of the table
         got = _place_obstacle_at_clearance(env1, s)
         assert got == pytest.approx(s, abs=1e-4)
         # hold still: zero action, traditional execution (env1 fixture has guidance off)
         _, _, _, _, info = env1.step(torch.zeros(6))
-        d = float(info["d_obs"][0]) if s > 0 else s
-        assert bool(info["collision"][0]) == (s < 0), f"s={s} d_obs={d:.4f} collision={bool(info['collision'][0])}"
+        assert bool(info["collision"][0]) == (s < 0), f"s={s} d_obs={float(info['d_obs'][0]):.4f}"
         if s > 0:
             assert float(info["d_obs"][0]) == pytest.approx(s, abs=2e-3)
 
@@ -280,7 +275,35 @@ def test_table_contact_is_a_collision(env1):
             collided = True
             break
     assert collided
-    assert float(info["ee_pos"][0, 2]) < c["table"]["top_z"] + 0.03
+    # and the analytic table clearance agrees that the arm is at the table surface
+    from dynarm import geometry
+
+    seg = arm.capsule_segments(arm.forward_kinematics(env1.agent.robot.get_qpos().double()))
+    clear = float(geometry.table_clearance(seg, arm.CAPSULE_RADII, c["table"])[0])
+    assert -0.01 < clear < c["collision_margin"] + 0.002, clear
+
+
+def test_perturbed_starts_are_clear_of_obstacles_and_table():
+    """Training and evaluation starts never begin in contact (start.min_clearance)."""
+    from dynarm import geometry
+    from dynarm.scenarios import make_scenarios
+
+    for task in ("DynArmEnv1", "DynArmEnv2"):
+        c = load_task_config(task)
+        sc = make_scenarios(c, range(200))
+        clear = geometry.start_clearance(sc["q0"], sc["obstacle_pos"], c)
+        assert clear.min() >= c["start"]["min_clearance"]
+        assert (sc["q0"] - torch.tensor(c["start"]["q"])).abs().max() <= c["eval"]["start_half_range"] + 1e-12
+        offset = (sc["obstacle_pos"] - torch.tensor(c["obstacles"]["centres"])).abs()
+        assert offset[..., :2].max() <= c["eval"]["obstacle_offset"] + 1e-12 and offset[..., 2].max() < 1e-6
+    env = make_env("DynArmEnv2")
+    try:
+        for seed in range(50):
+            env.reset(seed=seed)
+            q0 = env.agent.robot.get_qpos().double()
+            assert geometry.start_clearance(q0, env.obstacle_pos, env.cfg).item() >= env.cfg["start"]["min_clearance"] - 1e-4
+    finally:
+        env.close()
 
 
 # ------------------------------------------------------------------ env contract

@@ -31,6 +31,14 @@ from tools.stats import ConvergenceParams, aggregate, improvement, run_stats
 from tools.tables import write_tables
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit status 1), like every other error."""
+
+    def error(self, message: str):
+        print(f"error: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(1)
+
+
 def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)  # only a few forward kinematics; leave the cores to training
     try:
@@ -46,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tools.analyze", description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog="python -m tools.analyze", description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="*", default=["datasets"],
                     help="run directories, directories holding runs, or globs (default: datasets)")
     ap.add_argument("--out", default="results", type=Path, help="output directory (default: results)")
@@ -97,7 +105,8 @@ def _main(argv: list[str] | None) -> int:
     if ev_steps.height:
         radius = {name: (scene_config(info, "eval").get("obstacles") or {}).get("radius")
                   for name, info in ds.infos.items()}
-        written += path_figures(ev_steps, ds.episodes.filter(pl.col("split") == "eval"), out, args.scenario, radius)
+        written += path_figures(ev_steps, ds.episodes.filter(pl.col("split") == "eval"), out, args.scenario, radius,
+                                {name: info.eval_task for name, info in ds.infos.items()})
     report = out / "load_report.txt"
     lines = [f"runs: {len(ds.infos)} ({', '.join(sorted(ds.infos))})"]
     lines += [f"error: {e}" for e in ds.errors] + [f"warning: {w}" for w in ds.warnings] + [f"note: {n}" for n in notes]

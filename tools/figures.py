@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Sequence
 
@@ -50,7 +51,14 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in str(name))
 
 
-def group_curve(train: pl.DataFrame, column: str, params: ConvergenceParams, *, scale: float = 1.0,
+def common_window(train: pl.DataFrame, params: ConvergenceParams) -> int:
+    """One smoothing window for every curve of a figure, so curves stay comparable: the
+    convergence window, shrunk for the shortest run as the convergence statistic does."""
+    n = train.group_by("run").len()["len"].to_list()
+    return min((effective_window(int(k), params) for k in n), default=params.window)
+
+
+def group_curve(train: pl.DataFrame, column: str, window: int, *, scale: float = 1.0,
                 smoothed: bool = True, rng: np.random.Generator | None = None):
     """Mean over runs of each run's smoothed ``column`` on a common episode grid.
 
@@ -63,7 +71,7 @@ def group_curve(train: pl.DataFrame, column: str, params: ConvergenceParams, *, 
         y = g[column].cast(pl.Float64).to_numpy() * scale
         if x.size == 0:
             continue
-        per_run.append((x, smooth(y, effective_window(x.size, params)) if smoothed else y))
+        per_run.append((x, smooth(y, window) if smoothed else y))
     if not per_run:
         return None
     lo_x = min(x[0] for x, _ in per_run)
@@ -99,6 +107,7 @@ class _quiet:
 def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str, float, bool]], title: str,
                    params: ConvergenceParams, path: Path) -> Path:
     algos = _algos(train)
+    window = common_window(train, params)
     fig, axes = plt.subplots(len(rows), len(algos), figsize=(6.0 * len(algos), 3.6 * len(rows)), squeeze=False,
                              sharex="col")
     for j, algo in enumerate(algos):
@@ -106,7 +115,7 @@ def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str
         for i, (column, ylabel, scale, smoothed) in enumerate(rows):
             ax = axes[i][j]
             for v in _variants(a):
-                c = group_curve(a.filter(pl.col("variant") == v), column, params, scale=scale, smoothed=smoothed)
+                c = group_curve(a.filter(pl.col("variant") == v), column, window, scale=scale, smoothed=smoothed)
                 if c is None:
                     continue
                 x, m, lo, hi, n = c
@@ -120,7 +129,8 @@ def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str
             if i == len(rows) - 1:
                 ax.set_xlabel("training episode")
             ax.legend(loc="best", fontsize=8)
-    fig.suptitle(title, fontsize=10)
+    # wrapped to the figure's width, so a one-panel figure does not cut its title off
+    fig.suptitle(textwrap.fill(title, width=int(12 * fig.get_figwidth())), fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -128,9 +138,8 @@ def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str
 
 
 def _smoothing_note(train: pl.DataFrame, params: ConvergenceParams) -> str:
-    n = train.group_by("run").len()["len"]
-    ws = sorted({effective_window(int(k), params) for k in n.to_list()})
-    return f"trailing mean over {'/'.join(map(str, ws))} episodes; band: 95 % bootstrap CI of the mean over seeds"
+    return (f"trailing mean over {common_window(train, params)} episodes; line: mean over seeds; "
+            f"band: 95 % bootstrap CI of that mean (none for n=1)")
 
 
 def training_figures(episodes: pl.DataFrame, out: Path, params: ConvergenceParams = ConvergenceParams()) -> list[Path]:
@@ -169,12 +178,15 @@ def pick_scenario(eval_steps: pl.DataFrame) -> int | None:
 
 
 def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Path,
-                 scenario: int | None = None, radius_by_run: dict[str, float] | None = None) -> list[Path]:
+                 scenario: int | None = None, radius_by_run: dict[str, float] | None = None,
+                 eval_task_by_run: dict[str, str] | None = None) -> list[Path]:
     """Figure 9: x–y paths of one evaluation scenario, per task; panels algo × variant.
 
     Each panel shows the lowest-seed run of that policy which recorded the scenario.
-    ``radius_by_run``: obstacle radius (m) from each run's config (task.obstacles.radius).
+    ``radius_by_run``: obstacle radius (m) of each run's evaluation scene;
+    ``eval_task_by_run``: the task each run was evaluated on (named in the title).
     """
+    eval_task_by_run = eval_task_by_run or {}
     radius_by_run = radius_by_run or {}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -187,7 +199,7 @@ def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Pat
         if t.height == 0:
             continue
         algos, variants = _algos(t), _variants(t)
-        fig, axes = plt.subplots(len(algos), len(variants), figsize=(4.2 * len(variants), 4.0 * len(algos)),
+        fig, axes = plt.subplots(len(algos), len(variants), figsize=(max(7.0, 4.2 * len(variants)), 4.0 * len(algos) + 1.0),
                                  squeeze=False)
         for i, algo in enumerate(algos):
             for j, v in enumerate(variants):
@@ -217,9 +229,15 @@ def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Pat
             if ax.get_visible():
                 handles, labels = ax.get_legend_handles_labels()
                 break
-        fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
-        fig.suptitle(f"{task}: evaluation scenario {k}, paths in the x–y plane (Figure 9)", fontsize=10)
-        fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+        # columns so the legend fits the figure's width (a one-panel figure is narrow)
+        ncol = max(2, min(len(labels), 2 * len(variants)))
+        rows = -(-len(labels) // ncol)
+        fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8)
+        ev = sorted({eval_task_by_run.get(r) or "?" for r in t["run"].unique().to_list()})
+        title = (f"Trained on {task}, evaluated on {'/'.join(ev)}: scenario {k}, paths in the x–y plane "
+                 f"(Figure 9); obstacle outline dashed at the start, solid at the end")
+        fig.suptitle(textwrap.fill(title, width=int(12 * fig.get_figwidth())), fontsize=9)
+        fig.tight_layout(rect=(0, 0.035 * rows + 0.02, 1, 0.93))
         path = out / f"fig9_paths_{_safe(task)}_scenario{k}.png"
         fig.savefig(path)
         plt.close(fig)

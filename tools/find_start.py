@@ -20,13 +20,7 @@ from dynarm.config import load_task_config
 
 def table_clearance(frames: torch.Tensor, cfg: dict) -> torch.Tensor:
     """(N,) smallest height of the arm's capsules above the table top, outside the opening."""
-    seg = arm.capsule_segments(frames)
-    t = torch.linspace(0, 1, 21, dtype=seg.dtype)
-    pts = seg[:, :, None, 0] + t[None, None, :, None] * (seg[:, :, None, 1] - seg[:, :, None, 0])
-    h = cfg["table"]["hole_half_width"]
-    over_hole = (pts[..., 0].abs() < h) & (pts[..., 1].abs() < h)
-    z = pts[..., 2] - arm.CAPSULE_RADII.to(seg.dtype)[None, :, None] - cfg["table"]["top_z"]
-    return torch.where(over_hole, torch.full_like(z, 9.0), z).flatten(1).amin(1)
+    return geometry.table_clearance(arm.capsule_segments(frames), arm.CAPSULE_RADII, cfg["table"])
 
 
 def obstacle_clearance(frames: torch.Tensor, cfg: dict) -> torch.Tensor:

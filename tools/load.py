@@ -1,6 +1,6 @@
 """Read recorded runs (MCAP, see ``dynarm.recording``) into polars frames.
 
-``load(["datasets/*"])`` -> :class:`Dataset` with frames ``steps``, ``episodes`` and
+``load(["datasets"])`` -> :class:`Dataset` with frames ``steps``, ``episodes`` and
 ``metrics`` (one row per message) and ``runs`` (one row per run), each data row tagged with
 ``run, task, algo, variant, seed, split, file_index`` from the run's config.
 
@@ -461,7 +461,7 @@ def _empty(table: str) -> pl.DataFrame:
 
 
 def load(
-    patterns: Iterable[str | Path] | str | Path = ("datasets/*",),
+    patterns: Iterable[str | Path] | str | Path = ("datasets",),
     *,
     splits: Sequence[str] = SPLITS,
     tables: Sequence[str] | dict[str, Sequence[str]] = TABLES,

@@ -172,7 +172,8 @@ class ConvergenceParams:
             f"final level = the smoothed curve's last value (mean return of the last window); "
             f"band = ±{self.band:g} × (max − min of the smoothed curve); the convergence episode is "
             f"the first episode from which the smoothed curve stays inside final level ± band until the "
-            f"end of training. Not converged (blank) if that episode lies within the last window. "
+            f"end of training. Not converged (blank) if the curve settles only inside the last window "
+            f"(that episode later than the start of the last window). "
             f"Runs shorter than {self.min_windows} windows use window = episodes // {self.min_windows}."
         )
 

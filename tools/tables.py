@@ -16,7 +16,7 @@ from pathlib import Path
 
 import polars as pl
 
-from tools.stats import ConvergenceParams
+from tools.stats import AGG_METRICS, ConvergenceParams
 
 # Paper Table 3 (DynArmEnv2, 500 trials; SPEC §5):
 # success %, average reward, reward variance, average steps, step variance.
@@ -274,11 +274,11 @@ def improvement_markdown(poi: pl.DataFrame, params: ConvergenceParams, reps: int
         ci = "" if r["ci_lo"] is None or math.isnan(r["ci_lo"]) else f" [{r['ci_lo']:.2f}, {r['ci_hi']:.2f}]"
         cols["Task"].append(r["task"])
         cols["Algorithm"].append(ALGO_LABEL.get(r["algo"], r["algo"]))
-        lower = r["metric"] in ("steps_mean", "convergence_episode")
+        lower = not AGG_METRICS.get(r["metric"], True)
         cols["Metric"].append(METRIC_LABEL.get(r["metric"], r["metric"]) + (" (lower is better)" if lower else ""))
         cols["n (improved / traditional)"].append(f"{r['n_better']} / {r['n_worse']}")
         cols["P(improved better) [95 % CI]"].append(f"{r['p_improvement']:.2f}{ci}")
-    body = markdown(pl.DataFrame(cols)) if poi.height else "_needs runs of both the improved and the traditional variant_"
+    body = markdown(pl.DataFrame(cols)) if poi.height else "_no metric has values for both the improved and the traditional variant (of the same task and algorithm)_"
     return "\n".join([
         "# Probability of improvement (improved over traditional)",
         "",
