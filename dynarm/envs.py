@@ -63,7 +63,11 @@ class DynArmEnv(BaseEnv):
 
     def __init__(self, *args, robot_uids="dynarm", task_config: dict | None = None, **kwargs):
         # ManiSkill's own keywords pass through; every other keyword is a task parameter.
-        ms_keys = set(BaseEnv.__init__.__code__.co_varnames)
+        # `obs_mode` is the task's (paper | extended): ManiSkill's own obs_mode is always
+        # "state" here, and passing that explicitly is accepted and ignored.
+        ms_keys = set(BaseEnv.__init__.__code__.co_varnames) - {"obs_mode"}
+        if kwargs.get("obs_mode") == "state":
+            kwargs.pop("obs_mode")
         overrides = {k: kwargs.pop(k) for k in list(kwargs) if k not in ms_keys}
         if task_config is not None and task_config.get("name") != self.TASK:
             raise ConfigError(f"task_config is for {task_config.get('name')!r}, not {self.TASK!r}")
@@ -78,7 +82,7 @@ class DynArmEnv(BaseEnv):
         self.obs_dim = OBS_DIM[c["obs_mode"]]
         self._rng = torch.Generator().manual_seed(0)  # episode randomization; reseeded by reset(seed=...)
         kwargs.setdefault("render_backend", "none")
-        kwargs.setdefault("obs_mode", "state")
+        kwargs["obs_mode"] = "state"
         kwargs.setdefault("reward_mode", "dense")
         kwargs.setdefault("control_mode", "pd_joint_pos")
         super().__init__(*args, robot_uids=robot_uids, **kwargs)

@@ -71,7 +71,8 @@ def evaluate_run(run_dir: Path, *, trials: int | None = None, rate: float | None
     agent.load_state_dict(agent_state)
     env.set_rate(rate)
     n = env.num_envs
-    recorder = RunRecorder(mcap_dir, "eval", c)
+    # The eval files carry the scene they were recorded in (eval_task_config) beside the run's config.
+    recorder = RunRecorder(mcap_dir, "eval", {**c, "eval_task_config": eval_task})
     queue = list(range(trials))
     active = queue[:n]
     queue = queue[n:]

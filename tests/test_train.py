@@ -1,0 +1,240 @@
+"""Training, checkpoints, resume and evaluation (issue 3), through the command line users type."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from mcap.exceptions import EndOfFile
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+
+torch.set_num_threads(1)
+
+# A short run: a few episodes, updates from the first 100 steps, a checkpoint every 3 episodes.
+SHORT = ["task=DynArmEnv1", "train.learning_starts=100", "algo.batch_size=64", "train.checkpoint_every=3", "train.metrics_every=1",
+         "eval.trials=3", "progress=false"]
+ENV = dict(os.environ, PYTHONHASHSEED="0", OMP_NUM_THREADS="1")
+
+# SPEC §6: what every step record must hold.
+SPEC_STEP_FIELDS = ("q", "q_next", "action", "qdot_inv", "qdot", "ee_pos", "target_pos", "obstacle_pos", "d_tar",
+                    "d_obs", "collision", "R_target", "R_avoid", "R_done", "R_energy", "beta", "rate",
+                    "terminated", "truncated", "reward")
+SPEC_EPISODE_FIELDS = ("return", "length", "success", "collision", "timeout", "rate")
+
+
+def train(out: Path, *args: str, check: bool = True, **popen) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "dynarm.train", f"out_dir={out}", *SHORT, *args]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600, **popen)
+    if check and p.returncode != 0:
+        raise AssertionError(f"{' '.join(cmd)} failed ({p.returncode}):\n{p.stderr[-3000:]}")
+    return p
+
+
+def read_mcap(path: Path) -> dict[str, list[dict]]:
+    """Decode a whole file with the stock reader only: schema + JSON, nothing of ours."""
+    out: dict[str, list[dict]] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages():
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            json.loads(schema.data)  # the schema itself is valid JSON
+            out.setdefault(channel.topic, []).append(json.loads(message.data))
+    return out
+
+
+def train_steps(run: Path) -> list[dict]:
+    steps = []
+    for p in sorted((run / "mcap").glob("train-*.mcap")):
+        steps += read_mcap(p).get("/train/step", [])
+    return steps
+
+
+def one_run(out: Path) -> Path:
+    runs = [p for p in out.iterdir() if p.is_dir()]
+    assert len(runs) == 1, runs
+    return runs[0]
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("smoke")
+    train(out, "episodes=7", "seed=3")
+    return one_run(out)
+
+
+def test_smoke_run_writes_a_complete_dataset(smoke):
+    assert smoke.name == "DynArmEnv1-sac-improved-s3"
+    files = sorted((smoke / "mcap").glob("train-*.mcap"))
+    assert len(files) >= 3  # rotated at the checkpoints (episodes 3, 6, 7)
+    topics: dict[str, list[dict]] = {}
+    for p in files:
+        for k, v in read_mcap(p).items():
+            topics.setdefault(k, []).extend(v)
+        with open(p, "rb") as f:
+            meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+        cfg = json.loads(meta["config"]["json"])
+        assert cfg["task"]["name"] == "DynArmEnv1" and cfg["variant"] == "improved" and cfg["seed"] == 3
+    steps, episodes, metrics = topics["/train/step"], topics["/train/episode"], topics["/train/metrics"]
+    assert len(episodes) == 7 and sorted(e["episode"] for e in episodes) == list(range(7))
+    assert sum(e["length"] for e in episodes) == len(steps)
+    for s in steps:
+        missing = [k for k in SPEC_STEP_FIELDS if k not in s]
+        assert not missing, missing
+        assert len(s["q"]) == 6 and len(s["obstacle_pos"]) == 2 and len(s["obstacle_pos"][0]) == 3
+        # the reward is the beta blend of the logged terms (improved variant)
+        r_t = s["R_target"] + s["R_avoid"] + s["R_done"]
+        assert s["R_t"] == pytest.approx(r_t, abs=1e-5)
+        assert s["reward"] == pytest.approx(s["beta"] * r_t + (1 - s["beta"]) * s["R_energy"], abs=1e-5)
+    for e in episodes:
+        assert all(k in e for k in SPEC_EPISODE_FIELDS)
+        ep_steps = [s for s in steps if s["episode"] == e["episode"]]
+        assert e["return"] == pytest.approx(sum(s["reward"] for s in ep_steps), abs=1e-4)
+        assert ep_steps[-1]["terminated"] or ep_steps[-1]["truncated"]
+    assert {"critic_loss", "actor_loss", "alpha", "q_mean", "updates_per_s", "env_steps_per_s"} <= set(metrics[-1])
+    assert any(m["critic_loss"] is not None for m in metrics)  # updates did happen
+    # the rate follows the completed-episode count: ln(e+1)/ln(E+1)
+    import math
+
+    for e in episodes:
+        assert e["rate"] == pytest.approx(math.log(e["episode"] + 1) / math.log(8), abs=1e-6)
+    res = json.loads((smoke / "eval" / "results.json").read_text())
+    assert res["trials"] == 3 and 0 <= res["success_pct"] <= 100
+    ev = read_mcap(next((smoke / "mcap").glob("eval-*.mcap")))
+    assert len(ev["/eval/episode"]) == 3 and all(s["rate"] == 1.0 for s in ev["/eval/step"])
+
+
+def test_traditional_reward_is_r_t(tmp_path):
+    train(tmp_path, "episodes=2", "variant=traditional", "eval.at_end=false")
+    steps = train_steps(one_run(tmp_path))
+    assert steps and all(s["reward"] == pytest.approx(s["R_t"], abs=1e-6) for s in steps)
+    assert all(s["rate"] == 1.0 for s in steps)
+    # no guidance: the executed velocity is the policy's a * a_max (a_max = 1)
+    assert all(s["qdot"] == pytest.approx(s["action"], abs=1e-5) for s in steps)
+
+
+def test_existing_run_is_refused_and_untouched(smoke, tmp_path):
+    before = {p: p.stat().st_mtime_ns for p in smoke.rglob("*") if p.is_file()}
+    p = train(smoke.parent, "episodes=7", "seed=3", check=False)
+    assert p.returncode != 0 and "already exists" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    assert {q: q.stat().st_mtime_ns for q in smoke.rglob("*") if q.is_file()} == before
+
+
+@pytest.mark.parametrize("override, match", [
+    ("task=DynArmEnv9", "DynArmEnv9"),
+    ("algo=ppo", "ppo"),
+    ("variant=best", "variant"),
+    ("seed=-1", "seed"),
+    ("episodes=abc", "episodes"),
+    ("no_such_key=1", "no_such_key"),
+    ("task.dt=fast", "dt"),
+    ("task.reward.eta=-1", "eta"),
+    ("algo.gamma=2", "gamma"),
+    ("num_envs=4", "num_envs"),
+])
+def test_bad_overrides_fail_before_anything_is_written(tmp_path, override, match):
+    out = tmp_path / "out"
+    p = train(out, "episodes=2", override, check=False)
+    assert p.returncode != 0
+    assert match in p.stderr
+    assert "Traceback" not in p.stderr
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_evaluation_is_deterministic(smoke):
+    from dynarm.evaluate import evaluate_run
+
+    first = json.loads((smoke / "eval" / "results.json").read_text())
+    first_steps = read_mcap(next((smoke / "mcap").glob("eval-*.mcap")))["/eval/step"]
+    again = evaluate_run(smoke, force=True, progress=False)  # the first evaluation is set aside, not deleted
+    assert any((smoke / "mcap").glob("set-aside-replaced-eval-*/eval-*.mcap"))
+    for k in ("success_pct", "avg_reward", "reward_var", "avg_steps", "step_var", "collision_pct", "timeout_pct"):
+        assert again[k] == first[k], k
+    steps = read_mcap(next((smoke / "mcap").glob("eval-*.mcap")))["/eval/step"]
+    assert steps == first_steps
+
+
+def test_evaluate_cli_errors(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "dynarm.evaluate", str(tmp_path)], capture_output=True, text=True,
+                       env=ENV, timeout=120)
+    assert p.returncode != 0 and "not a run directory" in p.stderr and "Traceback" not in p.stderr
+
+
+def _strip_wall(steps_or_eps: list[dict]) -> list[dict]:
+    return [{k: v for k, v in s.items() if k != "wall_time"} for s in steps_or_eps]
+
+
+def test_kill_then_resume_reproduces_the_uninterrupted_run(tmp_path):
+    """kill -9 mid-run: closed files read back whole, the open one is recoverable; resume=true
+    then finishes the same run bit for bit (steps, episodes and final weights)."""
+    args = ("episodes=12", "seed=1", "eval.at_end=false")
+    ref_out, cut_out = tmp_path / "ref", tmp_path / "cut"
+    train(ref_out, *args)
+    ref = one_run(ref_out)
+
+    cmd = [sys.executable, "-m", "dynarm.train", f"out_dir={cut_out}", *SHORT, *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV)
+    ckpt = cut_out / "DynArmEnv1-sac-improved-s1" / "checkpoints" / "latest.pt"
+    deadline = time.time() + 300
+    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    time.sleep(0.3)  # into the next checkpoint period: some episodes written after the checkpoint
+    if proc.poll() is not None:
+        pytest.fail("the run finished before it could be killed; make it longer")
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    cut = one_run(cut_out)
+    files = sorted((cut / "mcap").glob("train-*.mcap"))
+    assert len(files) >= 2
+    for p in files[:-1]:  # closed at a checkpoint: whole files with a summary
+        with open(p, "rb") as f:
+            assert make_reader(f).get_summary() is not None
+        read_mcap(p)
+    records = []
+    with open(files[-1], "rb") as f:  # the open one: readable as a stream up to the kill
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                records.append(rec)
+        except EndOfFile:  # no footer: the process died before closing the file
+            pass
+    assert any(type(r).__name__ == "Metadata" for r in records)
+
+    train(cut_out, *args, "resume=true")
+    assert any((cut / "mcap").glob("set-aside-after-checkpoint-*"))  # episodes past the checkpoint kept aside
+    assert _strip_wall(train_steps(cut)) == _strip_wall(train_steps(ref))
+    eps = lambda run: _strip_wall(sum((read_mcap(p).get("/train/episode", [])  # noqa: E731
+                                       for p in sorted((run / "mcap").glob("train-*.mcap"))), []))
+    assert eps(cut) == eps(ref)
+    a = torch.load(ref / "checkpoints" / "final_agent.pt", weights_only=True)
+    b = torch.load(cut / "checkpoints" / "final_agent.pt", weights_only=True)
+    for k in ("actor", "qf1", "qf2"):
+        for name, t in a[k].items():
+            assert torch.equal(t, b[k][name]), f"{k}.{name}"
+
+
+def test_resume_refuses_another_config_and_a_foreign_checkpoint(tmp_path):
+    train(tmp_path, "episodes=3", "seed=0", "eval.at_end=false")
+    run = one_run(tmp_path)
+    p = train(tmp_path, "episodes=3", "seed=0", "eval.at_end=false", "algo.gamma=0.9", "resume=true", check=False)
+    assert p.returncode != 0 and "another config" in p.stderr and "gamma" in p.stderr
+    # a checkpoint from a different run (seed 5) dropped into this one
+    other = tmp_path / "other"
+    train(other, "episodes=3", "seed=5", "eval.at_end=false")
+    foreign = one_run(other) / "checkpoints" / "latest.pt"
+    before = (run / "checkpoints" / "latest.pt").read_bytes()
+    (run / "checkpoints" / "latest.pt").write_bytes(foreign.read_bytes())
+    p = train(tmp_path, "episodes=3", "seed=0", "eval.at_end=false", "resume=true", check=False)
+    assert p.returncode != 0 and "different config" in p.stderr and "Traceback" not in p.stderr
+    (run / "checkpoints" / "latest.pt").write_bytes(before)
+    # a corrupt checkpoint: a clear error, nothing else touched
+    (run / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint")
+    p = train(tmp_path, "episodes=3", "seed=0", "eval.at_end=false", "resume=true", check=False)
+    assert p.returncode != 0 and "cannot read checkpoint" in p.stderr
