@@ -27,7 +27,7 @@ def _time_steps(env, steps: int, act, reset_done) -> float:
         reset_done(*env.step(act())[2:4])
     if torch.cuda.is_available():
         torch.cuda.synchronize()
-    return steps * env.num_envs / (time.perf_counter() - t)
+    return steps * env.unwrapped.num_envs / (time.perf_counter() - t)
 
 
 def bench_env(steps: int, backend: str, num_envs: int) -> dict:
