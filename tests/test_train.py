@@ -238,3 +238,15 @@ def test_resume_refuses_another_config_and_a_foreign_checkpoint(tmp_path):
     (run / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint")
     p = train(tmp_path, "episodes=3", "seed=0", "eval.at_end=false", "resume=true", check=False)
     assert p.returncode != 0 and "cannot read checkpoint" in p.stderr
+
+
+def test_multirun_makes_one_run_per_combination(tmp_path):
+    cmd = [sys.executable, "-m", "dynarm.train", "-m", f"out_dir={tmp_path}", *SHORT, "episodes=2", "eval.at_end=false",
+           "seed=0,1", "variant=improved,traditional"]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert sorted(d.name for d in tmp_path.iterdir()) == [
+        "DynArmEnv1-sac-improved-s0", "DynArmEnv1-sac-improved-s1",
+        "DynArmEnv1-sac-traditional-s0", "DynArmEnv1-sac-traditional-s1"]
+    for d in tmp_path.iterdir():
+        assert (d / "config.yaml").is_file() and any((d / "mcap").glob("train-*.mcap"))
