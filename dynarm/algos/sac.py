@@ -35,6 +35,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .nets import QNetwork, init_from_generator, mlp
+
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
@@ -67,33 +69,6 @@ class SACConfig:
             raise ValueError(f"SACConfig: need 0 <= gamma <= 1 and 0 < tau <= 1, got {self.gamma}, {self.tau}")
         if self.init_alpha <= 0 or self.batch_size <= 0 or self.policy_frequency <= 0:
             raise ValueError("SACConfig: init_alpha, batch_size and policy_frequency must be positive")
-
-
-def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
-    layers, d = [], in_dim
-    for h in hidden:
-        layers += [nn.Linear(d, h), nn.ReLU()]
-        d = h
-    layers.append(nn.Linear(d, out_dim))
-    return nn.Sequential(*layers)
-
-
-def init_from_generator(module: nn.Module, g: torch.Generator) -> None:
-    """PyTorch's default nn.Linear init, but drawn from `g` instead of the global RNG."""
-    for m in module.modules():
-        if isinstance(m, nn.Linear):
-            nn.init.kaiming_uniform_(m.weight, a=math.sqrt(5), generator=g)
-            bound = 1.0 / math.sqrt(m.in_features)
-            nn.init.uniform_(m.bias, -bound, bound, generator=g)
-
-
-class SoftQNetwork(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
-        super().__init__()
-        self.net = mlp(obs_dim + act_dim, hidden, 1)
-
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, action], dim=-1)).squeeze(-1)
 
 
 class Actor(nn.Module):
@@ -132,7 +107,7 @@ class SAC:
         # and the caller's global RNG stream is not consumed (fork_rng restores it).
         init_gen = torch.Generator().manual_seed(self.seed)
         with torch.random.fork_rng(devices=[]):
-            nets = [Actor(obs_dim, act_dim, cfg.hidden)] + [SoftQNetwork(obs_dim, act_dim, cfg.hidden) for _ in range(2)]
+            nets = [Actor(obs_dim, act_dim, cfg.hidden)] + [QNetwork(obs_dim, act_dim, cfg.hidden) for _ in range(2)]
         for net in nets:
             init_from_generator(net, init_gen)
         self.actor, self.qf1, self.qf2 = (n.to(self.device) for n in nets)
