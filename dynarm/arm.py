@@ -137,24 +137,24 @@ def capsule_segments(frames: torch.Tensor) -> torch.Tensor:
     """(N, 7, 4, 4) frames -> (N, C, 2, 3) world endpoints of the CAPSULES (same order).
 
     A link's legs are O_{i-1} -> O_{i-1} + d_i z_{i-1} (the "d" leg) and from there to
-    O_i (the "a" leg); the torch leg is shortened by TORCH_TIP_CLEARANCE.
+    O_i (the "a" leg); the torch leg is shortened by TORCH_TIP_CLEARANCE. Every endpoint
+    is ``O_{i-1} + alpha z_{i-1} + beta (O_i - O_{i-1} - d_i z_{i-1})`` with per-capsule
+    (alpha, beta) from _CAPSULE_COEF: one gather instead of a loop over capsules.
     """
-    o_prev = frames[:, :-1, :3, 3]
-    z_prev = frames[:, :-1, :3, 2]
-    o = frames[:, 1:, :3, 3]
-    d = D.to(frames.device, frames.dtype)
-    mid = o_prev + d[None, :, None] * z_prev
-    segs = []
-    for cap in CAPSULES:
-        i = cap.link - 1
-        if cap.leg == "d":
-            end = o_prev[:, i] + cap.p1[2] * z_prev[:, i]
-            segs.append(torch.stack([o_prev[:, i], end], dim=1))
-        else:
-            segs.append(torch.stack([mid[:, i], o[:, i]], dim=1))
-    return torch.stack(segs, dim=1)
+    L = _CAPSULE_LINK.to(frames.device)
+    coef = _CAPSULE_COEF.to(frames.device, frames.dtype)  # (C, 2 endpoints, 2: alpha, beta)
+    o_prev = frames[:, :-1, :3, 3][:, L]  # (N, C, 3)
+    z_prev = frames[:, :-1, :3, 2][:, L]
+    leg_a = frames[:, 1:, :3, 3][:, L] - o_prev - D.to(frames.device, frames.dtype)[L, None] * z_prev
+    return (o_prev[:, :, None] + coef[None, :, :, 0, None] * z_prev[:, :, None]
+            + coef[None, :, :, 1, None] * leg_a[:, :, None])
 
 
+_CAPSULE_LINK = torch.tensor([c.link - 1 for c in CAPSULES])
+_CAPSULE_COEF = torch.tensor(
+    [[[0.0, 0.0], [c.p1[2], 0.0]] if c.leg == "d" else [[c.p0[2], 0.0], [c.p0[2], 1.0]] for c in CAPSULES],
+    dtype=torch.float64,
+)
 CAPSULE_RADII = torch.tensor([c.radius for c in CAPSULES], dtype=torch.float64)
 
 

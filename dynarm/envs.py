@@ -304,12 +304,11 @@ class DynArmEnv(BaseEnv):
 
     def _resample_obstacle_velocity(self):
         """Training motion: new random horizontal velocity every control step (eval envs keep theirs)."""
-        n = self.num_envs
-        heading = (self._rand(n, 2) + 1) * math.pi
-        speed = (self._rand(n, 2) + 1) / 2 * self.cfg["obstacles"]["train_speed_max"]
+        u = self._rand(self.num_envs, 4)  # one draw: heading and speed of both obstacles
+        heading = (u[:, :2] + 1) * math.pi
+        speed = (u[:, 2:] + 1) / 2 * self.cfg["obstacles"]["train_speed_max"]
         vel = torch.stack([speed * torch.cos(heading), speed * torch.sin(heading), torch.zeros_like(speed)], dim=-1)
-        train = ~self._eval_mode
-        self.obstacle_vel[train] = vel[train]
+        self.obstacle_vel = torch.where(self._eval_mode[:, None, None], self.obstacle_vel, vel)
 
     def _plan_obstacle_motion(self):
         """Obstacle centres at each physics sub-step of the coming control step.
