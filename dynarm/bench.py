@@ -2,6 +2,12 @@
 
     python -m dynarm.bench env [--steps 2000] [--backend physx_cpu] [--num-envs 1]
 
+    python -m dynarm.bench baselines [--trials 500]
+
+``baselines``: the evaluation protocol (seeded DynArmEnv2 scenarios) run by two policies that
+need no training: uniform random actions (traditional execution) and IK alone (guided
+execution at rate 0) — the floor and the scripted reference for a learned policy.
+
 ``env``: DynArmEnv2 steps/s (random actions in [-1, 1], guided execution at rate 0.5,
 contacts, distances and reward included; episodes reset when they end) next to
 ManiSkill's own ``Empty-v1`` (its default robot, random actions) in the same process,
@@ -58,6 +64,35 @@ def bench_env(steps: int, backend: str, num_envs: int) -> dict:
     return {"DynArmEnv2": ours_sps, "Empty-v1": empty_sps, "ratio": ours_sps / empty_sps}
 
 
+def bench_baselines(trials: int, task: str = "DynArmEnv2") -> dict[str, dict]:
+    from dynarm.envs import make_env
+
+    out = {}
+    for name, guided in (("random", False), ("ik_only", True)):
+        env = make_env(task, guidance=guided)
+        env.set_rate(0.0 if guided else 1.0)
+        g = torch.Generator().manual_seed(0)
+        succ = coll = steps = 0
+        returns = []
+        for k in range(trials):
+            env.reset(options={"scenario": torch.tensor([k])})
+            ret = 0.0
+            while True:
+                a = 2 * torch.rand(1, 6, generator=g) - 1 if name == "random" else torch.zeros(1, 6)
+                _, r, term, trunc, info = env.step(a)
+                ret += float(r[0])
+                steps += 1
+                if term.any() or trunc.any():
+                    break
+            succ += int(info["success"][0])
+            coll += int(info["collision"][0])
+            returns.append(ret)
+        env.close()
+        out[name] = dict(success_pct=100 * succ / trials, collision_pct=100 * coll / trials,
+                         avg_steps=steps / trials, avg_reward=sum(returns) / trials)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="dynarm benchmarks")
     sub = p.add_subparsers(dest="what", required=True)
@@ -66,7 +101,16 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--backend", default="physx_cpu", choices=["physx_cpu", "physx_cuda"])
     e.add_argument("--num-envs", type=int, default=1)
     e.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest for one env)")
+    b = sub.add_parser("baselines", help="random and IK-only policies on the evaluation scenarios")
+    b.add_argument("--trials", type=int, default=500)
     a = p.parse_args(argv)
+    if a.what == "baselines":
+        torch.set_num_threads(1)
+        print(f"{a.trials} DynArmEnv2 evaluation scenarios (improved reward)")
+        print(f"{'policy':<10} {'success %':>9} {'collision %':>11} {'avg steps':>9} {'avg reward':>10}")
+        for name, r in bench_baselines(a.trials).items():
+            print(f"{name:<10} {r['success_pct']:>9.1f} {r['collision_pct']:>11.1f} {r['avg_steps']:>9.1f} {r['avg_reward']:>10.2f}")
+        return 0
     if a.backend == "physx_cpu" and a.num_envs != 1:
         p.error("physx_cpu runs one env per process: use --num-envs 1, or --backend physx_cuda")
     if a.backend == "physx_cuda" and not torch.cuda.is_available():
