@@ -64,6 +64,32 @@ def bench_env(steps: int, backend: str, num_envs: int) -> dict:
     return {"DynArmEnv2": ours_sps, "Empty-v1": empty_sps, "ratio": ours_sps / empty_sps}
 
 
+def profile_env(steps: int, backend: str, num_envs: int, top: int = 25) -> None:
+    """Where a DynArmEnv2 step's time goes (profiling inflates each Python call a little)."""
+    import cProfile
+    import pstats
+
+    from dynarm.envs import make_env
+
+    env = make_env("DynArmEnv2", num_envs=num_envs, sim_backend=backend)
+    env.set_rate(0.5)
+    g = torch.Generator().manual_seed(0)
+
+    def reset_done(term, trunc):
+        done = term | trunc
+        if done.any():
+            env.reset(options={"env_idx": torch.nonzero(done).flatten()})
+
+    act = lambda: (2 * torch.rand(num_envs, 6, generator=g) - 1).to(env.device)  # noqa: E731
+    prof = cProfile.Profile()
+    prof.enable()
+    _time_steps(env, steps, act, reset_done)
+    prof.disable()
+    env.close()
+    print(f"\nprofile of {steps} DynArmEnv2 steps (cumulative seconds; divide by {steps} for per step):")
+    pstats.Stats(prof).sort_stats("cumulative").print_stats(top)
+
+
 def bench_baselines(trials: int, task: str = "DynArmEnv2") -> dict[str, dict]:
     from dynarm.envs import make_env
 
@@ -101,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--backend", default="physx_cpu", choices=["physx_cpu", "physx_cuda"])
     e.add_argument("--num-envs", type=int, default=1)
     e.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest for one env)")
+    e.add_argument("--profile", action="store_true", help="also profile DynArmEnv2's step (cProfile, top functions by cumulative time)")
     b = sub.add_parser("baselines", help="random and IK-only policies on the evaluation scenarios")
     b.add_argument("--trials", type=int, default=500)
     a = p.parse_args(argv)
@@ -123,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'DynArmEnv2':<12} {r['DynArmEnv2']:.0f}")
     print(f"{'Empty-v1':<12} {r['Empty-v1']:.0f}")
     print(f"ratio DynArmEnv2 / Empty-v1 = {r['ratio']:.2f}  (target >= 0.5)")
+    if a.profile:
+        profile_env(a.steps, a.backend, a.num_envs)
     return 0
 
 
