@@ -250,3 +250,13 @@ def test_multirun_makes_one_run_per_combination(tmp_path):
         "DynArmEnv1-sac-traditional-s0", "DynArmEnv1-sac-traditional-s1"]
     for d in tmp_path.iterdir():
         assert (d / "config.yaml").is_file() and any((d / "mcap").glob("train-*.mcap"))
+
+
+def test_ddpg_trains_and_evaluates(tmp_path):
+    train(tmp_path, "algo=ddpg", "episodes=4", "eval.trials=2")
+    run = one_run(tmp_path)
+    assert run.name == "DynArmEnv1-ddpg-improved-s0"
+    metrics = sum((read_mcap(p).get("/train/metrics", []) for p in sorted((run / "mcap").glob("train-*.mcap"))), [])
+    updated = [m for m in metrics if m["critic_loss"] is not None]
+    assert updated and all(m["alpha"] is None for m in updated)  # DDPG has no temperature: null, not a number
+    assert json.loads((run / "eval" / "results.json").read_text())["trials"] == 2
