@@ -84,18 +84,22 @@ hydra:
     hydra:
     - hydra.mode=MULTIRUN
     task:
+    - out_dir=/tmp/pytest-of-root/pytest-19/test_multirun_makes_one_run_pe0
     - task=DynArmEnv1
-    - variant=improved,traditional
-    - seed=0,1
-    - train.updates_per_step=0.5
-    - out_dir=/tmp/mr2
-    - episodes=1
-    - eval.at_end=false
+    - train.learning_starts=100
+    - algo.batch_size=64
+    - train.checkpoint_every=3
+    - train.metrics_every=1
+    - eval.trials=3
     - progress=false
+    - episodes=2
+    - eval.at_end=false
+    - seed=0,1
+    - variant=improved,traditional
   job:
     name: train
     chdir: false
-    override_dirname: episodes=1,eval.at_end=false,out_dir=/tmp/mr2,progress=false,seed=0,1,task=DynArmEnv1,train.updates_per_step=0.5,variant=improved,traditional
+    override_dirname: algo.batch_size=64,episodes=2,eval.at_end=false,eval.trials=3,out_dir=/tmp/pytest-of-root/pytest-19/test_multirun_makes_one_run_pe0,progress=false,seed=0,1,task=DynArmEnv1,train.checkpoint_every=3,train.learning_starts=100,train.metrics_every=1,variant=improved,traditional
     id: ???
     num: ???
     config_name: train
@@ -224,30 +228,30 @@ algo:
   alpha_lr: 0.0003
   gamma: 0.99
   tau: 0.005
-  batch_size: 256
+  batch_size: 64
   init_alpha: 1.0
   autotune: true
   target_entropy: null
   policy_frequency: 1
 variant: improved
 seed: 0
-episodes: 1
+episodes: 2
 num_envs: 1
 sim_backend: physx_cpu
 device: auto
 torch_threads: 1
-out_dir: /tmp/mr2
+out_dir: /tmp/pytest-of-root/pytest-19/test_multirun_makes_one_run_pe0
 run_dir: null
 resume: false
 progress: false
 train:
   buffer_size: 1000000
-  learning_starts: 5000
-  updates_per_step: 0.5
-  checkpoint_every: 100
-  metrics_every: 10
+  learning_starts: 100
+  updates_per_step: 1.0
+  checkpoint_every: 3
+  metrics_every: 1
 eval:
-  trials: 500
+  trials: 3
   task: DynArmEnv2
   rate: 1.0
   at_end: false

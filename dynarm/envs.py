@@ -183,6 +183,11 @@ class DynArmEnv(BaseEnv):
         self.obstacle_pos[:] = pos
         self.obstacle_vel[:] = vel.reshape(self.num_envs, 2, 3)
         self._obstacle_origin[:] = pos
+        self._place_obstacle_actors(pos)
+
+    def _place_obstacle_actors(self, pos: torch.Tensor) -> None:
+        """Teleport the cylinder actors to ``pos`` (K, 2, 3) (K = envs being reset, on GPU:
+        ManiSkill writes only those) and hold them there as their kinematic target."""
         for i, actor in enumerate(self.obstacles):
             if self.gpu_sim_enabled:
                 actor.set_pose(_pose7(pos[:, i]))
@@ -250,13 +255,7 @@ class DynArmEnv(BaseEnv):
         self.obstacle_pos[env_idx] = pos
         self.obstacle_vel[env_idx] = vel
         self._obstacle_origin[env_idx] = pos
-        for i, actor in enumerate(self.obstacles):
-            if self.gpu_sim_enabled:
-                actor.set_pose(_pose7(pos[:, i]))  # ManiSkill writes only the envs being reset
-            else:
-                pose = sapien.Pose(pos[0, i].tolist())
-                actor.set_pose(pose)
-                actor._bodies[0].kinematic_target = pose
+        self._place_obstacle_actors(pos)
         frames = arm.forward_kinematics(q0)
         self._d_tar_prev[env_idx] = (arm.ee_position(frames) - target).norm(dim=-1)
         self._R_hold[env_idx] = frames[:, -1, :3, :3]

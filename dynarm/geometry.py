@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import torch
 
+from dynarm import arm
+
 
 def cylinder_sdf(p: torch.Tensor, centre: torch.Tensor, radius: float, half_height: float) -> torch.Tensor:
     """Signed distance from points ``p`` (..., 3) to upright cylinders ``centre`` (..., 3).
@@ -77,8 +79,6 @@ def table_clearance(seg: torch.Tensor, seg_radii: torch.Tensor, table: dict, sam
 def start_clearance(q: torch.Tensor, obstacle_pos: torch.Tensor, cfg: dict) -> torch.Tensor:
     """(N,) clearance of configurations q (N, 6) from the cylinders at obstacle_pos (N, 2, 3)
     and from the table: what a start configuration must keep (``start.min_clearance``)."""
-    from dynarm import arm  # geometry stays importable on its own
-
     frames = arm.forward_kinematics(q.double())
     seg = arm.capsule_segments(frames)
     radii = arm.CAPSULE_RADII.to(seg.device)

@@ -93,9 +93,7 @@ def resolve_config(cfg: DictConfig) -> dict:
     task = apply_overrides(base, {k: v for k, v in task.items() if k != "name"})
     task["guidance"], task["adaptive_reward"] = VARIANTS[c["variant"]]
     c["task"] = task
-    # Algorithm: unknown hyper-parameters are refused by make_algo; check early, build nothing.
-    from dynarm.algos import make_algo  # noqa: F401  (import cost only when config is valid)
-
+    # Algorithm: unknown or bad hyper-parameters are refused here; check early, build nothing.
     algo = dict(c["algo"])
     name = algo.pop("name")
     _check_algo(name, algo)
@@ -283,8 +281,9 @@ def train(c: dict) -> Path:
             action = agent.act(obs.to(device))
         next_obs, reward, terminated, truncated, info = env.step(action)
         global_step += n
-        real_next = next_obs.clone()
-        buffer.add(obs.to(device), action, reward.to(device), real_next.to(device), terminated.to(device))
+        # next_obs is the real last observation even when the episode ends: the reset below
+        # writes into a copy of it, and the buffer copies what it stores.
+        buffer.add(obs.to(device), action, reward.to(device), next_obs.to(device), terminated.to(device))
         # update
         if global_step >= c["train"]["learning_starts"] and len(buffer) >= agent.cfg.batch_size:
             update_credit += c["train"]["updates_per_step"] * n
