@@ -1,4 +1,4 @@
-"""Developer sessions: `nox -s tests`, `nox -s analyze [-- run dirs...]`, `nox -s bench`.
+"""Developer sessions: `nox -s tests`, `nox -s lint`, `nox -s analyze [-- run dirs...]`, `nox -s bench`.
 
 Each session installs the project into its own virtual environment the way the README
 does (CPU torch wheel first, so a plain `torch` requirement cannot pull a CUDA build;
@@ -39,3 +39,10 @@ def bench(session: nox.Session) -> None:
     """Environment throughput next to ManiSkill's Empty-v1 (prints steps/s and the ratio)."""
     _install(session)
     session.run("python", "-m", "dynarm.bench", "env", *session.posargs)
+
+
+@nox.session
+def lint(session: nox.Session) -> None:
+    """ruff over the package, the tools, the tests and this file (no project install needed)."""
+    session.install("ruff>=0.6")
+    session.run("ruff", "check", "dynarm", "tools", "tests", "noxfile.py", *session.posargs)

@@ -5,7 +5,7 @@ ManiSkill loads (:mod:`dynarm.urdf`), the batched torch kinematics the task uses
 observations, rewards and the IK guidance, and the capsules used both as PhysX collision
 shapes and for the analytic distance to obstacles.
 
-Convention (standard DH, SPEC §1)::
+Convention (standard DH)::
 
     T_{i-1,i} = Rz(theta_i) · Tz(d_i) · Tx(a_i) · Rx(alpha_i),   theta_i = q_i + offset_i
 
@@ -169,7 +169,7 @@ def dls_velocity(
     orientation_target: torch.Tensor | None = None,
     w_max: float = 1.0,
 ) -> torch.Tensor:
-    """Damped-least-squares IK joint velocity ``qdot_inv`` toward ``target`` (SPEC §3).
+    """Damped-least-squares IK joint velocity ``qdot_inv`` toward ``target``.
 
     The position error drives a Cartesian velocity ``gain * (target - p_e)`` bounded to
     ``v_max`` (m/s); ``qdot = J^T (J J^T + damping^2 I)^-1 v`` with the Jacobian's

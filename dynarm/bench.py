@@ -25,8 +25,7 @@ import torch
 
 
 def _time_steps(env, steps: int, act, reset_done) -> float:
-    env.reset(seed=0)
-    for _ in range(20):  # warm-up: first steps allocate buffers
+    for _ in range(20):  # warm-up: first steps allocate buffers (and compile)
         reset_done(*env.step(act())[2:4])
     t = time.perf_counter()
     for _ in range(steps):
@@ -36,32 +35,51 @@ def _time_steps(env, steps: int, act, reset_done) -> float:
     return steps * env.unwrapped.num_envs / (time.perf_counter() - t)
 
 
-def bench_env(steps: int, backend: str, num_envs: int) -> dict:
+def bench_env(steps: int, backend: str, num_envs: int, rounds: int = 3) -> dict:
+    """Steps/s of DynArmEnv2 with its step math compiled and eager, and of Empty-v1, built
+    side by side in one process and timed in alternating rounds (medians)."""
+    import statistics
+
     import gymnasium as gym
     import mani_skill.envs  # noqa: F401  (registers Empty-v1)
 
-    from dynarm.envs import make_env
+    from dynarm.task import make_env
 
     g = torch.Generator().manual_seed(0)
-    ours = make_env("DynArmEnv2", num_envs=num_envs, sim_backend=backend)
-    ours.set_rate(0.5)
+    runs = {}
+    for name, compiled in (("DynArmEnv2", True), ("DynArmEnv2 eager", False)):
+        env = make_env("DynArmEnv2", num_envs=num_envs, sim_backend=backend, compile=compiled)
+        env.set_rate(0.5)
+        env.reset(seed=0)
 
-    def reset_ours(term, trunc):
-        done = term | trunc
-        if done.any():
-            ours.reset(options={"env_idx": torch.nonzero(done).flatten()})
+        def reset_done(term, trunc, env=env):
+            done = term | trunc
+            if done.any():
+                env.reset(options={"env_idx": torch.nonzero(done).flatten()})
 
-    act_ours = lambda: (2 * torch.rand(num_envs, 6, generator=g) - 1).to(ours.device)  # noqa: E731
-    ours_sps = _time_steps(ours, steps, act_ours, reset_ours)
-    ours.close()
+        def act(env=env):
+            return (2 * torch.rand(num_envs, 6, generator=g) - 1).to(env.device)
 
+        runs[name] = (env, act, reset_done)
     empty = gym.make("Empty-v1", num_envs=num_envs, sim_backend=backend, render_backend="none", obs_mode="state")
+    empty.reset(seed=0)
     space = empty.unwrapped.single_action_space
     low, high = torch.as_tensor(space.low), torch.as_tensor(space.high)
-    act_empty = lambda: (low + (high - low) * torch.rand(num_envs, *space.shape, generator=g)).to(empty.unwrapped.device)  # noqa: E731
-    empty_sps = _time_steps(empty, steps, act_empty, lambda term, trunc: None)  # Empty-v1 never terminates
-    empty.close()
-    return {"DynArmEnv2": ours_sps, "Empty-v1": empty_sps, "ratio": ours_sps / empty_sps}
+
+    def act_empty():
+        return (low + (high - low) * torch.rand(num_envs, *space.shape, generator=g)).to(empty.unwrapped.device)
+
+    runs["Empty-v1"] = (empty, act_empty, lambda term, trunc: None)  # Empty-v1 never terminates
+    rates: dict[str, list[float]] = {k: [] for k in runs}
+    for _ in range(rounds):
+        for name, (env, act, reset_done) in runs.items():
+            rates[name].append(_time_steps(env, steps // rounds, act, reset_done))
+    for env, _, _ in runs.values():
+        env.close()
+    out = {k: statistics.median(v) for k, v in rates.items()}
+    out["ratio"] = out["DynArmEnv2"] / out["Empty-v1"]
+    out["ratio eager"] = out["DynArmEnv2 eager"] / out["Empty-v1"]
+    return out
 
 
 def profile_env(steps: int, backend: str, num_envs: int, top: int = 25) -> None:
@@ -69,9 +87,9 @@ def profile_env(steps: int, backend: str, num_envs: int, top: int = 25) -> None:
     import cProfile
     import pstats
 
-    from dynarm.envs import make_env
+    from dynarm.task import make_env
 
-    env = make_env("DynArmEnv2", num_envs=num_envs, sim_backend=backend)
+    env = make_env("DynArmEnv2", num_envs=num_envs, sim_backend=backend, compile=True)
     env.set_rate(0.5)
     g = torch.Generator().manual_seed(0)
 
@@ -91,7 +109,7 @@ def profile_env(steps: int, backend: str, num_envs: int, top: int = 25) -> None:
 
 
 def bench_baselines(trials: int, task: str = "DynArmEnv2") -> dict[str, dict]:
-    from dynarm.envs import make_env
+    from dynarm.task import make_env
 
     out = {}
     for name, guided in (("random", False), ("ik_only", True)):
@@ -146,10 +164,10 @@ def main(argv: list[str] | None = None) -> int:
     r = bench_env(a.steps, a.backend, a.num_envs)
     unit = "steps/s" if a.num_envs == 1 else f"env-steps/s ({a.num_envs} envs)"
     print(f"backend {a.backend}, {a.steps} steps, torch threads {a.threads}")
-    print(f"{'env':<12} {unit}")
-    print(f"{'DynArmEnv2':<12} {r['DynArmEnv2']:.0f}")
-    print(f"{'Empty-v1':<12} {r['Empty-v1']:.0f}")
-    print(f"ratio DynArmEnv2 / Empty-v1 = {r['ratio']:.2f}  (target >= 0.5)")
+    print(f"{'env':<18} {unit}")
+    for name in ("DynArmEnv2", "DynArmEnv2 eager", "Empty-v1"):
+        print(f"{name:<18} {r[name]:.0f}")
+    print(f"ratio DynArmEnv2 / Empty-v1 = {r['ratio']:.2f} compiled, {r['ratio eager']:.2f} eager  (target >= 0.5)")
     if a.profile:
         profile_env(a.steps, a.backend, a.num_envs)
     return 0

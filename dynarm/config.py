@@ -8,6 +8,7 @@ few choices and ranges below, so a new parameter needs no schema edit.
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,7 @@ import yaml
 TASKS_DIR = Path(__file__).resolve().parent.parent / "tasks"
 
 CHOICES = {
-    "obs_mode": ("paper", "extended"),
+    "observation": ("paper", "extended"),
     "ik_orientation": ("none", "hold"),
 }
 # key -> (low, high, low_inclusive); None = unbounded
@@ -135,7 +136,7 @@ def _check(key: str, default: Any, value: Any) -> Any:
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"task parameter {key}={value!r} must be a number")
-        if value != value or value in (float("inf"), float("-inf")):
+        if not math.isfinite(value):
             raise ConfigError(f"task parameter {key}={value!r} must be finite")
         return float(value)
     if isinstance(default, str):

@@ -1,10 +1,10 @@
-"""Every run is a dataset: the MCAP writer the trainer and the evaluator use (SPEC §6).
+"""Every run is a dataset: the MCAP writer the trainer and the evaluator use.
 
 One :class:`RunRecorder` per split (``train`` or ``eval``) writes
 ``<mcap_dir>/<split>-<index:05d>.mcap``; :meth:`RunRecorder.rotate` starts the next index
 (the trainer rotates at checkpoints, so a file is never longer than one checkpoint period).
 
-File format (see ``docs/data.md`` for every field and its unit):
+File format (the fields are those of ``dynarm.records``; ``docs/data.md`` lists each one and its unit):
 
 * zstd-compressed chunks, JSON messages, one jsonschema per message type, registered as
   ``dynarm.Step`` (topic ``/{split}/step``), ``dynarm.Episode`` (``/{split}/episode``) and
@@ -38,9 +38,11 @@ from typing import Any
 
 import numpy as np
 from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
 from mcap.records import Metadata
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
+
+from dynarm.records import EPISODE_FIELDS, METRICS_FIELDS, STEP_FIELDS
 
 __all__ = [
     "SPLITS",
@@ -69,69 +71,6 @@ def step_topic(split: str) -> str:
 def episode_topic(split: str) -> str:
     return f"/{split}/episode"
 
-
-# name: (kind, shape, unit, description). kind: int | float | bool | vec.
-# The one description of the data: the JSON schemas, the loader's polars schema and
-# docs/data.md are all derived from these tables.
-STEP_FIELDS: dict[str, tuple[str, tuple[int, ...], str, str]] = {
-    "env": ("int", (), "", "index of the vectorised env that ran the episode"),
-    "episode": ("int", (), "", "global training-episode id (train) or evaluation trial index (eval)"),
-    "step": ("int", (), "", "0-based control step within the episode"),
-    "sim_time": ("float", (), "s", "simulated time at the end of the step"),
-    "scenario": ("int", (), "", "evaluation scenario id; -1 in training"),
-    "q": ("vec", (6,), "rad", "joint positions before the step"),
-    "q_next": ("vec", (6,), "rad", "joint positions after the step"),
-    "action": ("vec", (6,), "", "policy output a_t in [-1, 1] (scaled by a_max to rad/s)"),
-    "qdot_inv": ("vec", (6,), "rad/s", "damped-least-squares IK joint velocity toward the target"),
-    "qdot": ("vec", (6,), "rad/s", "joint velocity executed, (q_next - q) / dt"),
-    "ee_pos": ("vec", (3,), "m", "end-effector (torch tip) position after the step, world frame"),
-    "target_pos": ("vec", (3,), "m", "target position, world frame"),
-    "obstacle_pos": ("vec", (2, 3), "m", "centres of the two cylinders after the step"),
-    "obstacle_vel": ("vec", (2, 3), "m/s", "velocities of the two cylinders"),
-    "d_tar": ("float", (), "m", "distance end effector to target after the step"),
-    "d_obs": ("float", (), "m", "smallest distance arm geometry to obstacle surfaces after the step"),
-    "collision": ("bool", (), "", "any arm link touches an obstacle or the table (physics contacts)"),
-    "R_target": ("float", (), "", "approach reward term"),
-    "R_avoid": ("float", (), "", "obstacle-distance penalty term"),
-    "R_done": ("float", (), "", "terminal term: +30 success, -15 collision, else 0"),
-    "R_energy": ("float", (), "", "energy penalty term, -sum tanh(qdot^2)"),
-    "R_t": ("float", (), "", "R_target + R_avoid + R_done"),
-    "reward": ("float", (), "", "reward given to the learner (beta blend or R_t, per variant)"),
-    "beta": ("float", (), "", "adaptive-reward weight beta in [0, 1]"),
-    "rate": ("float", (), "", "exploration-guidance rate in [0, 1] (1 = policy only)"),
-    "terminated": ("bool", (), "", "episode ended by success or collision at this step"),
-    "truncated": ("bool", (), "", "episode cut at the step limit at this step"),
-}
-
-EPISODE_FIELDS: dict[str, tuple[str, tuple[int, ...], str, str]] = {
-    "env": ("int", (), "", "index of the vectorised env"),
-    "episode": ("int", (), "", "global training-episode id (train) or evaluation trial index (eval)"),
-    "scenario": ("int", (), "", "evaluation scenario id; -1 in training"),
-    "return": ("float", (), "", "sum of `reward` over the episode"),
-    "length": ("int", (), "steps", "number of control steps"),
-    "success": ("bool", (), "", "target reached (d_tar < eta)"),
-    "collision": ("bool", (), "", "episode ended by a collision"),
-    "timeout": ("bool", (), "", "episode truncated at the step limit"),
-    "rate": ("float", (), "", "exploration-guidance rate used in the episode"),
-    "beta_mean": ("float", (), "", "mean of beta over the episode's steps"),
-    "d_obs_min": ("float", (), "m", "smallest d_obs in the episode"),
-    "wall_time": ("float", (), "s", "wall-clock seconds since the run started"),
-}
-
-METRICS_FIELDS: dict[str, tuple[str, tuple[int, ...], str, str]] = {
-    "episode": ("int", (), "", "completed training episodes at this point"),
-    "env_steps": ("int", (), "steps", "environment steps so far"),
-    "updates": ("int", (), "", "gradient updates so far"),
-    "critic_loss": ("float", (), "", "critic loss (mean over the logging period)"),
-    "actor_loss": ("float", (), "", "actor loss"),
-    "alpha": ("float", (), "", "SAC entropy temperature; null for DDPG"),
-    "alpha_loss": ("float", (), "", "SAC temperature loss; null for DDPG"),
-    "q_mean": ("float", (), "", "mean Q value of the sampled batch"),
-    "entropy": ("float", (), "nat", "policy entropy estimate; null where it does not apply"),
-    "updates_per_s": ("float", (), "1/s", "update throughput"),
-    "env_steps_per_s": ("float", (), "1/s", "environment-step throughput"),
-    "wall_time": ("float", (), "s", "wall-clock seconds since the run started"),
-}
 
 SCHEMA_NAMES = {"step": "dynarm.Step", "episode": "dynarm.Episode", "metrics": "dynarm.TrainMetrics"}
 _FIELDS = {"step": STEP_FIELDS, "episode": EPISODE_FIELDS, "metrics": METRICS_FIELDS}
@@ -349,7 +288,7 @@ class RunRecorder:
         self._finish()
         self._closed = True
 
-    def __enter__(self) -> "RunRecorder":
+    def __enter__(self) -> RunRecorder:
         return self
 
     def __exit__(self, *exc) -> None:

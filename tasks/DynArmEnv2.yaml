@@ -1,4 +1,4 @@
-# DynArmEnv2: reach the target while two cylinders move (SPEC §2-3).
+# DynArmEnv2: reach the target while two cylinders move.
 # Every task parameter lives here; `python -m dynarm.train task=DynArmEnv2 task.<key>=...`
 # or gym.make("DynArmEnv2-v1", <key>=...) override them. Lengths in m, angles in rad, time in s.
 name: DynArmEnv2
@@ -9,12 +9,12 @@ dt: 0.05                       # control period (s); physics runs at sim_freq
 sim_freq: 100
 a_max: 1.0                     # rad/s per joint
 max_episode_steps: 100         # truncation (counts as failure)
-train_episodes: 10000           # the paper's training budget (SPEC §4); the trainer's default `episodes`
+train_episodes: 10000           # the paper's training budget; the trainer's default `episodes`
 
 # Switches: the four variants are combinations of the first two.
 guidance: true                 # IK-guided execution (paper eqs. 15-17)
 adaptive_reward: true          # beta-blended reward (paper eqs. 13-14)
-obs_mode: paper                # paper (12 numbers) | extended (+ obstacles rel. to the tip, + their velocities)
+observation: paper             # paper (12 numbers) | extended (+ obstacles rel. to the tip, + their velocities)
 done_outside_blend: false      # true: R_done added outside the beta blend
 ee_only: false                 # true: d_obs from the torch tip only, not the whole arm
 ik_orientation: none           # none (3x6 position DLS) | hold (6x6, hold the start orientation)
@@ -61,7 +61,7 @@ start:
   train_half_range: 0.05       # training: uniform per-joint perturbation ...
   min_clearance: 0.01          # ... redrawn (up to 16 times, then the nominal q) until the arm is this far from obstacles and table
 
-eval:                          # fixed seeded scenarios (SPEC §5): scenario_seed + index -> the same scenario everywhere
+eval:                          # fixed seeded scenarios: scenario_seed + index -> the same scenario everywhere
   scenario_seed: 20250416
   start_half_range: 0.05       # per joint
   target_half_range: [0.05, 0.05, 0.0]

@@ -12,9 +12,9 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from synthetic import EpisodeSpec, write_run  # noqa: E402
+from synthetic import EpisodeSpec, write_run
 
-from tools import replay  # noqa: E402
+from tools import replay
 
 rr_chunk = pytest.importorskip("rerun.chunk")
 torch.set_num_threads(1)

@@ -1,7 +1,11 @@
-"""The task definition (issue 2): arm model, URDF in SAPIEN, rewards, env contract."""
+"""The task through the env: arm model, URDF in SAPIEN, rewards, env contract, the switches.
+
+The env's parts are tested on their own, batched and without a simulator, in
+tests/test_task_parts.py."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import gymnasium as gym
@@ -9,9 +13,10 @@ import numpy as np
 import pytest
 import torch
 
-from dynarm import arm, rewards
+from dynarm import arm
 from dynarm.config import ConfigError, load_task_config
-from dynarm.envs import make_env
+from dynarm.task import geometry, make_env, rewards
+from dynarm.task.scenarios import make_scenarios
 
 torch.set_num_threads(1)  # small tensors: one thread is ~100x faster than two here
 
@@ -37,7 +42,7 @@ def random_q(rng: np.random.Generator, n: int) -> np.ndarray:
 
 # ------------------------------------------------------------------ kinematics
 def numpy_dh_frames(q: np.ndarray) -> list[np.ndarray]:
-    """Independent plain-numpy DH product (standard convention), straight from SPEC §1's table."""
+    """Independent plain-numpy DH product (standard convention), straight from the paper's Table 1."""
     deg = math.pi / 180
     table = [  # offset, d, a, alpha
         (0.0, 0.0, 0.0, -90 * deg),
@@ -186,7 +191,7 @@ def test_rate_schedule():
     assert rewards.guidance_rate(99, 9999) == pytest.approx(0.5)  # ln 100 / ln 10000
     assert rewards.guidance_rate(20000, 5000) == 1.0
     vals = [rewards.guidance_rate(e, 100) for e in range(101)]
-    assert all(a < b for a, b in zip(vals, vals[1:]))
+    assert all(a < b for a, b in itertools.pairwise(vals))
 
 
 def test_info_reward_is_the_blend_of_its_terms(env2):
@@ -232,8 +237,7 @@ def _place_obstacle_at_clearance(env, s: float) -> float:
 
     def clearance(alpha: float) -> float:
         pos[0, 0] = start + alpha * direction
-        env.obstacle_pos[:] = pos  # _distances reads obstacle_pos
-        return float(env._distances(frames)[0, :, 0].min())
+        return float(geometry.obstacle_distances(frames, pos, env.cfg)[0, :, 0].min())
 
     lo, hi = -0.3, length  # clearance decreases from lo to hi (the centre on the arm)
     assert clearance(lo) > s > clearance(hi)
@@ -270,14 +274,12 @@ def test_table_contact_is_a_collision(env1):
     for _ in range(60):
         frames = arm.forward_kinematics(env1.agent.robot.get_qpos())
         qdot = arm.dls_velocity(frames, env1.target, gain=3.0, v_max=0.5, damping=0.05, qdot_max=1.0)
-        _, _, term, _, info = env1.step(qdot / c["a_max"])
+        _, _, _, _, info = env1.step(qdot / c["a_max"])
         if bool(info["collision"][0]):
             collided = True
             break
     assert collided
     # and the analytic table clearance agrees that the arm is at the table surface
-    from dynarm import geometry
-
     seg = arm.capsule_segments(arm.forward_kinematics(env1.agent.robot.get_qpos().double()))
     clear = float(geometry.table_clearance(seg, arm.CAPSULE_RADII, c["table"])[0])
     assert -0.01 < clear < c["collision_margin"] + 0.002, clear
@@ -285,9 +287,6 @@ def test_table_contact_is_a_collision(env1):
 
 def test_perturbed_starts_are_clear_of_obstacles_and_table():
     """Training and evaluation starts never begin in contact (start.min_clearance)."""
-    from dynarm import geometry
-    from dynarm.scenarios import make_scenarios
-
     for task in ("DynArmEnv1", "DynArmEnv2"):
         c = load_task_config(task)
         sc = make_scenarios(c, range(200))
@@ -315,11 +314,12 @@ def test_spaces_and_shapes(env2):
     assert obs.shape == (1, 12) and obs.dtype == torch.float32
     obs, reward, term, trunc, info = env2.step(torch.zeros(1, 6))
     assert obs.shape == (1, 12) and reward.shape == (1,) and term.dtype == torch.bool and trunc.dtype == torch.bool
-    for key, shape in dict(q=(1, 6), qdot_inv=(1, 6), qdot=(1, 6), action=(1, 6), ee_pos=(1, 3), target_pos=(1, 3),
-                           obstacle_pos=(1, 2, 3), d_tar=(1,), d_obs=(1,), collision=(1,), R_target=(1,), R_avoid=(1,),
-                           R_done=(1,), R_energy=(1,), beta=(1,), rate=(1,)).items():
+    shapes = {"q": (1, 6), "qdot_inv": (1, 6), "qdot": (1, 6), "action": (1, 6), "ee_pos": (1, 3), "target_pos": (1, 3),
+              "obstacle_pos": (1, 2, 3), "d_tar": (1,), "d_obs": (1,), "collision": (1,), "R_target": (1,),
+              "R_avoid": (1,), "R_done": (1,), "R_energy": (1,), "beta": (1,), "rate": (1,)}
+    for key, shape in shapes.items():
         assert tuple(info[key].shape) == shape, key
-    ext = make_env("DynArmEnv2", obs_mode="extended")
+    ext = make_env("DynArmEnv2", observation="extended")
     try:
         assert ext.reset(seed=0)[0].shape == (1, 24)
     finally:
@@ -336,26 +336,38 @@ def test_gym_make_registered():
         env.close()
 
 
-def _rollout(env, seed: int, steps: int) -> torch.Tensor:
+def _rollout(env, seed: int, steps: int) -> tuple[torch.Tensor, list[dict[str, torch.Tensor]]]:
+    """Observations (resets included) and every step's reward and info tensors."""
     g = torch.Generator().manual_seed(seed)
     obs, _ = env.reset(seed=seed)
     env.set_rate(0.5)
-    out = [obs]
+    out, records = [obs], []
     for _ in range(steps):
-        obs, _, term, trunc, _ = env.step(torch.rand(1, 6, generator=g) * 2 - 1)
+        obs, reward, term, trunc, info = env.step(torch.rand(1, 6, generator=g) * 2 - 1)
         out.append(obs)
+        records.append({"reward": reward, **{k: v.clone() for k, v in info.items() if isinstance(v, torch.Tensor)}})
         if term.any() or trunc.any():
             obs, _ = env.reset()
             out.append(obs)
-    return torch.cat(out)
+    return torch.cat(out), records
 
 
 def test_determinism_same_seed_same_observations(env2):
-    a = _rollout(env2, 11, 200)
-    b = _rollout(env2, 11, 200)
-    c = _rollout(env2, 12, 200)
+    a, rec_a = _rollout(env2, 11, 200)
+    b, rec_b = _rollout(env2, 11, 200)
+    c, rec_c = _rollout(env2, 12, 200)
     assert torch.equal(a, b)
     assert not torch.equal(a[: min(len(a), len(c))], c[: min(len(a), len(c))])
+    # same seed -> identical step records, key by key (rewards, every term, q, obstacles, ...)
+    assert len(rec_a) == len(rec_b) == 200
+    for ra, rb in zip(rec_a, rec_b):
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            assert torch.equal(ra[k], rb[k]), k
+    assert int(sum(r["terminated"].sum() for r in rec_a)) >= 1  # the rollout crossed a reset
+    # another seed: another start and target from the first reset on
+    assert not torch.equal(rec_a[0]["target_pos"], rec_c[0]["target_pos"])
+    assert not torch.equal(rec_a[0]["q"], rec_c[0]["q"])
 
 
 def test_eval_scenarios_are_fixed(env2):
@@ -379,7 +391,7 @@ def test_unknown_task():
     ({"dt": "fast"}, "dt"),
     ({"dt": -0.05}, "dt"),
     ({"reward.eta": 0.0}, "eta"),
-    ({"obs_mode": "pixels"}, "obs_mode"),
+    ({"observation": "pixels"}, "observation"),
     ({"no_such_key": 1}, "no_such_key"),
     ({"obstacles.centres": [[1, 2, 3]]}, "centres"),
 ])
@@ -398,7 +410,7 @@ def test_bad_actions(env2):
         env2.set_rate(1.5)
 
 
-# ------------------------------------------------------------------ benchmark sanity (SPEC §2)
+# ------------------------------------------------------------------ benchmark sanity
 def test_ik_only_controller_is_not_enough():
     """IK alone (rate = 0) must solve some but not all of the 100 DynArmEnv2 eval scenarios."""
     env = make_env("DynArmEnv2")
@@ -416,3 +428,112 @@ def test_ik_only_controller_is_not_enough():
         env.close()
     print(f"IK-only success on 100 DynArmEnv2 eval scenarios: {successes}%")
     assert 20 <= successes <= 80
+    assert 65 <= successes <= 75  # measured: 70 (README); the obstacles are in IK's way, the task is possible
+
+
+# ------------------------------------------------------------------ the switches and variants, through the env
+def _episode_steps(env, scenarios, rate: float, action=None, max_steps: int = 100):
+    """Step records of evaluation scenarios with a fixed (default: random) action."""
+    g = torch.Generator().manual_seed(0)
+    env.set_rate(rate)
+    out = []
+    for k in scenarios:
+        _, info = env.reset(options={"scenario": torch.tensor([k])})
+        for _ in range(max_steps):
+            d_tar_before = info["d_tar"]
+            a = torch.rand(1, 6, generator=g) * 2 - 1 if action is None else action
+            _, reward, term, trunc, info = env.step(a)
+            out.append(dict(info, reward_returned=reward, d_tar_before=d_tar_before))
+            if term.any() or trunc.any():
+                break
+    return out
+
+
+def _shares(table):
+    """Names of the declared table's terms per share (every term in exactly one)."""
+    share = {k: [t.name for t in table if t.blend == k] for k in ("beta", "energy", "outside")}
+    assert sorted(n for names in share.values() for n in names) == sorted(t.name for t in table)
+    return share
+
+
+@pytest.mark.parametrize("variant, overrides", [
+    ("improved", {}),
+    ("traditional", {"guidance": False, "adaptive_reward": False}),
+    ("guidance_only", {"guidance": True, "adaptive_reward": False}),
+    ("reward_only", {"guidance": False, "adaptive_reward": True}),
+    ("done_outside_blend", {"done_outside_blend": True}),
+])
+def test_variants_execute_and_reward_as_declared(variant, overrides):
+    """Each variant/switch: the executed qdot follows its execution formula and the reward
+    equals its hand formula from the info terms, bit for bit."""
+    env = make_env("DynArmEnv2", **overrides)
+    try:
+        c = env.cfg
+        table = env.reward_table
+        steps = _episode_steps(env, range(4), rate=0.3)
+    finally:
+        env.close()
+    assert len(steps) > 10
+    done_seen = False
+    for info in steps:
+        R_t, b = info["R_target"] + info["R_avoid"] + info["R_done"], info["beta"]
+        assert torch.equal(info["R_t"], R_t)
+        assert torch.equal(info["reward_returned"], info["reward"])
+        if not c["adaptive_reward"]:
+            expect = R_t
+        elif c["done_outside_blend"]:
+            expect = b * (info["R_target"] + info["R_avoid"]) + (1 - b) * info["R_energy"] + info["R_done"]
+        else:
+            expect = b * R_t + (1 - b) * info["R_energy"]
+        assert torch.equal(info["reward"], expect), variant
+        done_seen |= bool(info["R_done"].abs().max() > 0)
+        # execution: guided blend slowed inside delta, or the plain policy velocity
+        if c["guidance"]:
+            g = torch.clamp(info["d_tar_before"] / c["reward"]["delta"], max=1.0)[:, None]
+            cmd = (info["qdot_inv"] * 0.7 + info["action"] * c["a_max"] * 0.3) * g
+        else:
+            cmd = info["action"] * c["a_max"]
+        q_cmd = info["q"] + cmd * env.dt
+        inside = ((q_cmd > arm.Q_MIN.float()) & (q_cmd < arm.Q_MAX.float())).all()
+        if inside:
+            assert torch.allclose(info["qdot"], cmd, atol=1e-5), variant
+    assert done_seen  # every episode ends in success or collision here: R_done was paid
+    share = _shares(table)
+    assert share["energy"] == (["R_energy"] if c["adaptive_reward"] else [])
+    assert ("R_done" in share["outside"]) == (c["done_outside_blend"] or not c["adaptive_reward"])
+
+
+def test_ee_only_measures_d_obs_from_the_tip():
+    env = make_env("DynArmEnv2", ee_only=True)
+    try:
+        steps = _episode_steps(env, range(3), rate=1.0)
+        cfg = env.cfg
+    finally:
+        env.close()
+    o = cfg["obstacles"]
+    for info in steps:
+        tip = info["ee_pos"][:, None, None, :].expand(-1, 1, 2, 3)
+        expect = geometry.segment_cylinder_distance(tip, info["obstacle_pos"], o["radius"], o["height"] / 2)
+        assert torch.equal(info["d_obs"], expect.flatten(1).amin(1).clamp_min(0.0))
+        # the whole arm is never farther from the cylinders than its tip
+        frames = arm.forward_kinematics(info["q_next"])
+        whole = geometry.d_obs(frames, info["obstacle_pos"], dict(cfg, ee_only=False))
+        assert bool((whole <= info["d_obs"] + 1e-6).all())
+
+
+def test_ik_orientation_hold_steers_toward_the_start_orientation():
+    env = make_env("DynArmEnv2", ik_orientation="hold")
+    try:
+        ik, a_max = env.cfg["ik"], env.cfg["a_max"]
+        steps = _episode_steps(env, [0], rate=0.0, action=torch.zeros(6), max_steps=40)
+    finally:
+        env.close()
+    R_start = arm.forward_kinematics(steps[0]["q"])[:, -1, :3, :3]
+    for info in steps:
+        frames = arm.forward_kinematics(info["q"])
+        expect = arm.dls_velocity(frames, info["target_pos"], gain=ik["gain"], v_max=ik["v_max"], damping=ik["damping"],
+                                  qdot_max=a_max, orientation_target=R_start, w_max=ik["w_max"])
+        assert torch.allclose(info["qdot_inv"], expect, atol=1e-6)
+        position_only = arm.dls_velocity(frames, info["target_pos"], gain=ik["gain"], v_max=ik["v_max"],
+                                         damping=ik["damping"], qdot_max=a_max)
+        assert not torch.allclose(info["qdot_inv"], position_only, atol=1e-4)

@@ -16,13 +16,13 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import synthetic  # noqa: E402
-from synthetic import EpisodeSpec, write_run  # noqa: E402
+import synthetic
+from synthetic import EpisodeSpec, write_run
 
-from dynarm.recording import EPISODE_FIELDS, METRICS_FIELDS, STEP_FIELDS  # noqa: E402
-from tools import analyze, datadoc  # noqa: E402
-from tools.load import find_runs, load, read_mcap_file  # noqa: E402
-from tools.stats import (  # noqa: E402
+from dynarm.recording import EPISODE_FIELDS, METRICS_FIELDS, STEP_FIELDS
+from tools import analyze, datadoc
+from tools.load import find_runs, load, read_mcap_file
+from tools.stats import (
     ConvergenceParams,
     aggregate,
     convergence_episode,

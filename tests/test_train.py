@@ -1,8 +1,9 @@
-"""Training, checkpoints, resume and evaluation (issue 3), through the command line users type."""
+"""Training, checkpoints, resume and evaluation, through the command line users type."""
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -23,11 +24,11 @@ SHORT = ["task=DynArmEnv1", "train.learning_starts=100", "algo.batch_size=64", "
          "eval.trials=3", "progress=false"]
 ENV = dict(os.environ, PYTHONHASHSEED="0", OMP_NUM_THREADS="1")
 
-# SPEC §6: what every step record must hold.
-SPEC_STEP_FIELDS = ("q", "q_next", "action", "qdot_inv", "qdot", "ee_pos", "target_pos", "obstacle_pos", "d_tar",
+# What every step record must hold (the fields of docs/data.md the paper needs).
+PAPER_STEP_FIELDS = ("q", "q_next", "action", "qdot_inv", "qdot", "ee_pos", "target_pos", "obstacle_pos", "d_tar",
                     "d_obs", "collision", "R_target", "R_avoid", "R_done", "R_energy", "beta", "rate",
                     "terminated", "truncated", "reward")
-SPEC_EPISODE_FIELDS = ("return", "length", "success", "collision", "timeout", "rate")
+PAPER_EPISODE_FIELDS = ("return", "length", "success", "collision", "timeout", "rate")
 
 
 def train(out: Path, *args: str, check: bool = True, **popen) -> subprocess.CompletedProcess:
@@ -86,7 +87,7 @@ def test_smoke_run_writes_a_complete_dataset(smoke):
     assert len(episodes) == 7 and sorted(e["episode"] for e in episodes) == list(range(7))
     assert sum(e["length"] for e in episodes) == len(steps)
     for s in steps:
-        missing = [k for k in SPEC_STEP_FIELDS if k not in s]
+        missing = [k for k in PAPER_STEP_FIELDS if k not in s]
         assert not missing, missing
         assert len(s["q"]) == 6 and len(s["obstacle_pos"]) == 2 and len(s["obstacle_pos"][0]) == 3
         # the reward is the beta blend of the logged terms (improved variant)
@@ -94,7 +95,7 @@ def test_smoke_run_writes_a_complete_dataset(smoke):
         assert s["R_t"] == pytest.approx(r_t, abs=1e-5)
         assert s["reward"] == pytest.approx(s["beta"] * r_t + (1 - s["beta"]) * s["R_energy"], abs=1e-5)
     for e in episodes:
-        assert all(k in e for k in SPEC_EPISODE_FIELDS)
+        assert all(k in e for k in PAPER_EPISODE_FIELDS)
         ep_steps = [s for s in steps if s["episode"] == e["episode"]]
         assert e["return"] == pytest.approx(sum(s["reward"] for s in ep_steps), abs=1e-4)
         assert ep_steps[-1]["terminated"] or ep_steps[-1]["truncated"]
@@ -260,3 +261,109 @@ def test_ddpg_trains_and_evaluates(tmp_path):
     updated = [m for m in metrics if m["critic_loss"] is not None]
     assert updated and all(m["alpha"] is None for m in updated)  # DDPG has no temperature: null, not a number
     assert json.loads((run / "eval" / "results.json").read_text())["trials"] == 2
+
+
+# ---------------------------------------------------------------------------- variants and switches
+TINY = ("episodes=3", "train.learning_starts=50", "algo.batch_size=32", "eval.at_end=false")
+SWITCHES = {
+    "improved": (),
+    "reward_only": ("variant=reward_only",),
+    "guidance_only": ("variant=guidance_only",),
+    "done_outside_blend": ("task.done_outside_blend=true",),
+    "ee_only": ("task.ee_only=true",),
+    "ik_hold": ("task.ik_orientation=hold",),
+}
+
+
+@pytest.fixture(scope="module")
+def switch_runs(tmp_path_factory) -> dict[str, list[dict]]:
+    """The training steps of one tiny run per variant / switch (same seed)."""
+    out = {}
+    for name, args in SWITCHES.items():
+        root = tmp_path_factory.mktemp(name)
+        train(root, *TINY, *args)
+        out[name] = train_steps(one_run(root))
+        assert out[name]
+    return out
+
+
+def _r_t(s: dict) -> float:
+    return s["R_target"] + s["R_avoid"] + s["R_done"]
+
+
+def test_reward_only_executes_the_action_and_blends_the_reward(switch_runs):
+    for s in switch_runs["reward_only"]:
+        assert s["rate"] == 1.0
+        assert s["qdot"] == pytest.approx(s["action"], abs=1e-5)  # a * a_max, a_max = 1: no guidance
+        assert s["reward"] == pytest.approx(s["beta"] * _r_t(s) + (1 - s["beta"]) * s["R_energy"], abs=1e-5)
+
+
+def test_guidance_only_is_guided_and_rewarded_with_r_t(switch_runs):
+    steps = switch_runs["guidance_only"]
+    for s in steps:
+        assert s["reward"] == pytest.approx(s["R_t"], abs=1e-6) and s["R_t"] == pytest.approx(_r_t(s), abs=1e-5)
+        assert s["rate"] == pytest.approx(math.log(s["episode"] + 1) / math.log(4), abs=1e-6)
+    # episode 0 runs at rate 0, far from the target (g = 1): the executed velocity is the IK's alone
+    first = steps[0]
+    assert first["episode"] == 0 and first["step"] == 0 and first["rate"] == 0.0
+    assert first["qdot"] == pytest.approx(first["qdot_inv"], abs=1e-3)
+    assert first["qdot"] != pytest.approx(first["action"], abs=1e-3)
+
+
+def test_done_outside_blend_adds_r_done_after_the_blend(switch_runs):
+    steps = switch_runs["done_outside_blend"]
+    for s in steps:
+        b = s["beta"]
+        want = b * (s["R_target"] + s["R_avoid"]) + (1 - b) * s["R_energy"] + s["R_done"]
+        assert s["reward"] == pytest.approx(want, abs=1e-5)
+    assert any(s["R_done"] != 0 for s in steps)  # an episode ended by success or collision: the term was there
+
+
+def test_ee_only_measures_d_obs_from_the_tip(switch_runs):
+    from dynarm.config import load_task_config
+
+    o = load_task_config("DynArmEnv1")["obstacles"]
+    for s in switch_runs["ee_only"]:
+        rel = [[p - c for p, c in zip(s["ee_pos"], centre)] for centre in s["obstacle_pos"]]
+        dist = []
+        for r in rel:
+            dr, dz = math.hypot(r[0], r[1]) - o["radius"], abs(r[2]) - o["height"] / 2
+            dist.append(math.hypot(max(dr, 0.0), max(dz, 0.0)) + min(max(dr, dz), 0.0))
+        assert s["d_obs"] == pytest.approx(max(min(dist), 0.0), abs=1e-5)
+
+
+def test_ik_orientation_hold_changes_only_the_ik_velocity(switch_runs):
+    hold, plain = switch_runs["ik_hold"][0], switch_runs["improved"][0]
+    assert hold["q"] == plain["q"] and hold["target_pos"] == plain["target_pos"]  # same start, same seed
+    assert hold["qdot_inv"] != pytest.approx(plain["qdot_inv"], abs=1e-4)
+
+
+def test_improved_blends_the_reward(switch_runs):
+    for s in switch_runs["improved"]:
+        assert s["reward"] == pytest.approx(s["beta"] * _r_t(s) + (1 - s["beta"]) * s["R_energy"], abs=1e-5)
+
+
+# ---------------------------------------------------------------------------- determinism
+def test_same_seed_same_run(smoke, tmp_path):
+    """The same command again: identical decoded messages (but wall-clock fields), weights and results."""
+    train(tmp_path, "episodes=7", "seed=3")
+    again = one_run(tmp_path)
+    wall = {"wall_time", "updates_per_s", "env_steps_per_s"}
+
+    def messages(run: Path) -> dict[str, list[dict]]:
+        out: dict[str, list[dict]] = {}
+        for p in sorted((run / "mcap").glob("*.mcap")):
+            for topic, msgs in read_mcap(p).items():
+                out.setdefault(topic, []).extend({k: v for k, v in m.items() if k not in wall} for m in msgs)
+        return out
+
+    a, b = messages(smoke), messages(again)
+    assert set(a) == {"/train/step", "/train/episode", "/train/metrics", "/eval/step", "/eval/episode"}
+    for topic in a:
+        assert a[topic] == b[topic], topic
+    assert json.loads((smoke / "eval" / "results.json").read_text()) == json.loads((again / "eval" / "results.json").read_text())
+    wa = torch.load(smoke / "checkpoints" / "final_agent.pt", weights_only=True)
+    wb = torch.load(again / "checkpoints" / "final_agent.pt", weights_only=True)
+    for k in ("actor", "qf1", "qf2", "qf1_target", "qf2_target"):
+        for name, t in wa[k].items():
+            assert torch.equal(t, wb[k][name]), f"{k}.{name}"

@@ -10,7 +10,8 @@ replaced, nothing else is touched):
 * ``load_report.txt``: every file or run that could not be read, and every warning.
 
 Exit status: 0 all inputs read; 2 results written but some inputs could not be read
-(listed, one line each); 1 nothing to analyse, bad arguments or an unexpected failure (one
+(listed, one line each: a damaged MCAP file, or a run directory whose ``config.yaml`` or
+checkpoint is broken — its data are still analysed, with the config stored in its MCAP); 1 nothing to analyse, bad arguments or an unexpected failure (one
 ``error:`` line, no traceback; ``DYNARM_DEBUG=1`` shows it).
 """
 

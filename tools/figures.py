@@ -13,24 +13,24 @@ from __future__ import annotations
 
 import textwrap
 from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
 
 import matplotlib
 
 matplotlib.use("Agg")  # headless: no display on the machines that run this
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import polars as pl  # noqa: E402
-import torch  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import polars as pl
+import torch
+from matplotlib.patches import Circle
 
-from dynarm.arm import ee_position, forward_kinematics  # noqa: E402
-from tools.stats import ConvergenceParams, effective_window, smooth  # noqa: E402
-from tools.tables import ALGO_LABEL, VARIANT_LABEL, VARIANT_ORDER, policy_label  # noqa: E402
+from dynarm.arm import ee_position, forward_kinematics
+from tools.stats import ConvergenceParams, effective_window, smooth
+from tools.tables import ALGO_LABEL, VARIANT_LABEL, VARIANT_ORDER, policy_label
 
 VARIANT_COLOR = {"traditional": "tab:red", "guidance_only": "tab:orange", "reward_only": "tab:green",
                  "improved": "tab:blue"}
-OBSTACLE_RADIUS = 0.075  # m (SPEC §2: diameter 0.15 m); used only when a run's config lacks it
+OBSTACLE_RADIUS = 0.075  # m (diameter 0.15 m); used only when a run's config lacks it
 GRID_POINTS = 300  # curves are drawn (and bootstrapped) on at most this many episodes
 BAND_REPS = 1000
 

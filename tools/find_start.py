@@ -1,5 +1,5 @@
-"""Search the start configuration of SPEC §2: tip at a given point, clear of the
-obstacles and the table, away from joint limits.
+"""Search a start configuration: tip at a given point, clear of the obstacles and the
+table, away from joint limits.
 
     python -m tools.find_start [--tip 1.10 -0.60 0.30] [--tries 300]
 
@@ -14,8 +14,9 @@ import argparse
 
 import torch
 
-from dynarm import arm, geometry
+from dynarm import arm
 from dynarm.config import load_task_config
+from dynarm.task import geometry
 
 
 def table_clearance(frames: torch.Tensor, cfg: dict) -> torch.Tensor:

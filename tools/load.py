@@ -29,10 +29,9 @@ import struct
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import polars as pl
-import yaml
 from mcap.exceptions import InvalidMagic
 from mcap.records import Channel, Footer, Message
 from mcap.stream_reader import StreamReader
@@ -48,6 +47,9 @@ from dynarm.recording import (
     read_config,
     step_topic,
 )
+from dynarm.rundir import RunDirError, problems
+from dynarm.rundir import read_config as read_run_config
+from dynarm.variants import variant_of
 
 __all__ = [
     "TABLES",
@@ -148,12 +150,11 @@ def _variant(cfg: dict) -> str | None:
         v = v.get("name")
     if v is not None:
         return str(v)
-    # Fall back to the two switches (SPEC §3) wherever the config keeps them.
+    # Fall back to the two switches wherever the config keeps them.
     for where in ("", "task.", "algo."):
         g, a = _get(cfg, where + "guidance"), _get(cfg, where + "adaptive_reward")
         if g is not None and a is not None:
-            return {(True, True): "improved", (False, False): "traditional",
-                    (True, False): "guidance_only", (False, True): "reward_only"}[(bool(g), bool(a))]
+            return variant_of(g, a)
     return None
 
 
@@ -219,14 +220,10 @@ def read_run_info(path: Path) -> tuple[RunInfo, list[str]]:
     warns: list[str] = []
     files = {s: sorted((path / "mcap").glob(f"{s}-*.mcap")) for s in SPLITS}
     cfg: dict | None = None
-    cfg_path = path / "config.yaml"
-    if cfg_path.is_file():
+    if (path / "config.yaml").is_file():
         try:
-            cfg = yaml.safe_load(cfg_path.read_text()) or {}
-            if not isinstance(cfg, dict):
-                raise ValueError("not a mapping")
-        except Exception as e:  # a broken config must not hide the data
-            warns.append(f"{cfg_path}: unreadable config ({e}); using the config stored in the MCAP")
+            cfg = read_run_config(path)
+        except RunDirError:  # load() reports it as an error; the config stored in the MCAP stands in
             cfg = None
     if cfg is None:
         for f in files["train"] + files["eval"]:
@@ -490,6 +487,7 @@ def load(
         if info.name in infos:  # same directory name under two parents
             info.name = f"{d.parent.name}/{d.name}"
         infos[info.name] = info
+        errors.extend(problems(d))  # a broken config.yaml or checkpoint (the data may still load)
         if not any(info.files.values()):
             errors.append(f"{d}: no MCAP recordings in {d / 'mcap'}")
 
@@ -534,11 +532,14 @@ def load_run(path: str | Path, **kw) -> Dataset:
 def scene_config(info: RunInfo, split: str) -> dict:
     """The task config whose geometry (obstacles, table) a split of a run was recorded in.
 
-    Training ran in the run's own ``task``. Evaluation ran in ``eval.task``'s scenarios,
-    whose config the eval MCAP does not carry (it stores the run's config), so it is read
-    from ``tasks/<eval.task>.yaml``; if that is missing the run's task stands in.
+    Training ran in the run's own ``task``; evaluation in ``eval.task_config``, recorded with
+    the run. A run from before that key existed stands for ``tasks/<eval.task>.yaml`` as it
+    is now; if that is missing too, the run's task stands in.
     """
     own = info.config.get("task") if isinstance(info.config.get("task"), dict) else {}
+    recorded = _get(info.config, "eval.task_config")
+    if split == "eval" and isinstance(recorded, dict):
+        return recorded
     if split != "eval" or not info.eval_task or info.eval_task == own.get("name"):
         return own
     try:

@@ -24,7 +24,7 @@ The default blueprint puts the 3-D view beside the three plots.
 Output: ``<run>/replay/<split>-episode<K>.rrd`` unless ``--out``; open it with
 ``rerun FILE``. ``--spawn`` also opens a native viewer on it; ``--serve`` serves a web viewer
 (for a headless machine: forward the port, open ``http://localhost:PORT``; Ctrl-C stops).
-Errors are one line and exit status 1.
+Errors are one line and exit status 1 (2 for a broken run directory, as in every entry point).
 """
 
 from __future__ import annotations
@@ -42,7 +42,15 @@ import rerun as rr
 import rerun.blueprint as rrb
 import torch
 
-from dynarm.arm import CAPSULE_RADII, SHOULDER_RADIUS, capsule_segments, ee_position, forward_kinematics
+from dynarm.arm import (
+    CAPSULE_RADII,
+    SHOULDER_RADIUS,
+    capsule_segments,
+    ee_position,
+    forward_kinematics,
+)
+from dynarm.rundir import RunDirError, check_files
+from dynarm.task.geometry import table_slabs
 from tools.load import load, scene_config
 
 APP_ID = "dynarm_replay"
@@ -132,22 +140,14 @@ def arm_poses(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def table_boxes(table: dict) -> tuple[np.ndarray, np.ndarray] | None:
-    """Centres and half sizes of the table top, as four slabs framing the square hole at
-    the base (hole_half_width), so the arm's base is visibly standing in it."""
+    """Centres and half sizes of the table top's slabs (:func:`dynarm.task.geometry.table_slabs`,
+    as the simulator builds them, so the arm's base is visibly standing in its opening);
+    None if the recorded config lacks the table."""
     try:
-        (x0, x1), (y0, y1) = table["x"], table["y"]
-        top, th, h = float(table["top_z"]), float(table["thickness"]), float(table.get("hole_half_width", 0.0))
+        slabs = table_slabs({"hole_half_width": 0.0, **table})
     except (KeyError, TypeError, ValueError):
         return None
-    z = top - th / 2
-    slabs = [((x0, x1), (h, y1)), ((x0, x1), (y0, -h)), ((x0, -h), (-h, h)), ((h, x1), (-h, h))] if h > 0 \
-        else [((x0, x1), (y0, y1))]
-    c, hs = [], []
-    for (a, b), (u, v) in slabs:
-        if b > a and v > u:
-            c.append(((a + b) / 2, (u + v) / 2, z))
-            hs.append(((b - a) / 2, (v - u) / 2, th / 2))
-    return np.array(c), np.array(hs)
+    return np.array([c for c, _ in slabs]), np.array([h for _, h in slabs])
 
 
 # ----------------------------------------------------------------------------------------
@@ -291,6 +291,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     try:
+        if args.run.is_dir():
+            check_files(args.run)  # a broken config.yaml or checkpoint: exit status 2, as everywhere
         path, n = write_rrd(args.run, args.out, episode=args.episode, split=args.split, env=args.env,
                             progress=not args.quiet)
         print(f"wrote {path} ({n} steps); open it with: rerun {path}")
@@ -301,6 +303,9 @@ def main(argv: list[str] | None = None) -> int:
             subprocess.run([_rerun_exe(), "--serve-web", "--web-viewer-port", str(args.port), str(path)], check=True)
     except KeyboardInterrupt:
         return 0 if args.serve else 1
+    except RunDirError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     except ReplayError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

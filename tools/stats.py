@@ -1,9 +1,10 @@
-"""Statistics of recorded runs (SPEC §5): per-run evaluation metrics, convergence, and
+"""Statistics of recorded runs: per-run evaluation metrics, convergence, and
 aggregates across seeds with rliable's methods.
 
 rliable (Agarwal et al. 2021) is not a dependency: it pulls pandas, seaborn and arch for
-three short computations, which are written here with numpy/scipy and tested against hand
-computed values:
+three short computations, which are written here with numpy/scipy, tested against hand
+computed values and cross-checked against rliable itself (``tests/test_stats_rliable.py``,
+rliable as a test dependency):
 
 * :func:`stratified_bootstrap_ci` — percentile bootstrap where runs are resampled with
   replacement *within each task* (stratum), as ``rliable.library.get_interval_estimates``
@@ -35,7 +36,7 @@ from __future__ import annotations
 
 import zlib
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import polars as pl
@@ -159,7 +160,7 @@ def _rng_for(seed: int, *key) -> np.random.Generator:
 
 @dataclass(frozen=True)
 class ConvergenceParams:
-    """Convergence episode (SPEC §5), see :func:`convergence_episode`."""
+    """Convergence episode, see :func:`convergence_episode`."""
 
     window: int = 100  # episodes in the trailing moving average
     band: float = 0.1  # tolerance as a fraction of the smoothed curve's range (max - min)
@@ -274,7 +275,7 @@ def training_curve(episodes: pl.DataFrame, run: str) -> pl.DataFrame:
 
 
 def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.DataFrame, list[str]]:
-    """One row per run: Table 3 columns and the extra metrics (SPEC §5), from the run's
+    """One row per run: Table 3 columns and the extra metrics, from the run's
     evaluation split and training curve. ``ds`` is a tools.load.Dataset."""
     ev, notes = eval_episodes(ds.episodes)
     dt_by_run = {name: info.dt for name, info in ds.infos.items()}
@@ -406,7 +407,9 @@ def improvement(per_run: pl.DataFrame, *, better: str = "improved", worse: str =
                     p, lo, hi = probability_of_improvement([x], [y], reps=reps, rng=_rng_for(seed, task, algo, m, "poi"))
                     rows.append({"task": task, "algo": algo, "metric": m, "n_better": x.size, "n_worse": y.size,
                                  "p_improvement": p, "ci_lo": lo, "ci_hi": hi})
-                    xs.append(x); ys.append(y); used.append(task)
+                    xs.append(x)
+                    ys.append(y)
+                    used.append(task)
             if len(used) > 1:
                 p, lo, hi = probability_of_improvement(xs, ys, reps=reps, rng=_rng_for(seed, "all", algo, m, "poi"))
                 rows.append({"task": "all (" + ", ".join(used) + ")", "algo": algo, "metric": m,

@@ -18,7 +18,7 @@ import polars as pl
 
 from tools.stats import AGG_METRICS, ConvergenceParams
 
-# Paper Table 3 (DynArmEnv2, 500 trials; SPEC §5):
+# Paper Table 3 (DynArmEnv2, 500 trials):
 # success %, average reward, reward variance, average steps, step variance.
 PAPER_TABLE3 = {
     ("sac", "traditional"): (75.25, 10.0673, 8.4654, 28.24, 20.55),

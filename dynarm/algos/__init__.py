@@ -1,32 +1,35 @@
 """Off-policy agents for dynarm: SAC and DDPG, plus a uniform replay buffer.
 
 `make_algo(name, obs_dim, act_dim, cfg, device, seed)` builds one from a plain dict of
-hyper-parameters (e.g. a Hydra node converted with OmegaConf.to_container). Missing keys
-take the defaults documented in `sac.py` / `ddpg.py`; unknown keys are an error, so a typo
-in a config cannot silently fall back to a default.
+hyper-parameters (e.g. a Hydra node converted with OmegaConf.to_container); `algo_config`
+checks such a dict without building anything. Missing keys take the defaults documented in
+`sac.py` / `ddpg.py`; unknown keys are an error, so a typo in a config cannot silently fall
+back to a default.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 
+from dynarm.config import ConfigError
+
+from .base import make_config
 from .buffer import ReplayBuffer
 from .ddpg import DDPG, DDPGConfig
 from .sac import SAC, SACConfig
 
 ALGOS = {"sac": (SAC, SACConfig), "ddpg": (DDPG, DDPGConfig)}
 
-__all__ = ["ALGOS", "DDPG", "DDPGConfig", "ReplayBuffer", "SAC", "SACConfig", "make_algo"]
+__all__ = ["ALGOS", "DDPG", "DDPGConfig", "ReplayBuffer", "SAC", "SACConfig", "algo_config", "make_algo"]
+
+
+def algo_config(name: str, hp: Mapping | None) -> SACConfig | DDPGConfig:
+    """The checked hyper-parameters of algorithm ``name``; a one-line ConfigError (a ValueError) if bad."""
+    if name not in ALGOS:
+        raise ConfigError(f"unknown algo {name!r}; available: {', '.join(ALGOS)}")
+    return make_config(name, ALGOS[name][1], dict(hp or {}))
 
 
 def make_algo(name: str, obs_dim: int, act_dim: int, cfg: Mapping | None, device, seed: int) -> SAC | DDPG:
-    if name not in ALGOS:
-        raise ValueError(f"unknown algorithm {name!r}; expected one of {sorted(ALGOS)}")
-    algo_cls, cfg_cls = ALGOS[name]
-    cfg = dict(cfg or {})
-    known = {f.name for f in dataclasses.fields(cfg_cls)}
-    for key in cfg:
-        if key not in known:
-            raise ValueError(f"unknown {name} hyper-parameter {key!r}; known: {sorted(known)}")
-    return algo_cls(obs_dim, act_dim, cfg_cls(**cfg), device=device, seed=seed)
+    hp = algo_config(name, cfg)
+    return ALGOS[name][0](obs_dim, act_dim, hp, device=device, seed=seed)

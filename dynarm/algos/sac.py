@@ -19,15 +19,11 @@ Stable-Baselines3 defaults), all fields of `SACConfig`:
 Policy: tanh-squashed diagonal Gaussian, log_std clamped to [-5, 2]; actions in [-1, 1]
 (the environment scales them). Deterministic action = tanh(mean).
 
-Determinism: network weights are drawn from a CPU generator seeded with `seed` (the global
-RNG is left untouched), and all sampling noise (in `act` and `update`) comes from the
-agent's own `self.generator`, seeded with `seed + 1`. Its state is part of `state_dict`,
-so a save / load continues bit-identically on the same device.
+Seeding, acting, the metrics dict and the state dict are shared with DDPG (`base.py`).
 """
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 
@@ -35,7 +31,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .nets import QNetwork, init_from_generator, mlp
+from .base import Agent, frozen_copy, metrics, normalise_config
+from .nets import QNetwork, mlp
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -55,20 +52,13 @@ class SACConfig:
     policy_frequency: int = 1
 
     def __post_init__(self):
-        # YAML may hand us lists and strings such as "3e-4"; normalise and check once here.
-        self.hidden = tuple(int(h) for h in self.hidden)
-        for k in ("actor_lr", "critic_lr", "alpha_lr", "gamma", "tau", "init_alpha"):
-            setattr(self, k, float(getattr(self, k)))
-        self.batch_size, self.policy_frequency = int(self.batch_size), int(self.policy_frequency)
+        normalise_config(self, floats=("actor_lr", "critic_lr", "alpha_lr", "gamma", "tau", "init_alpha"),
+                         ints=("batch_size", "policy_frequency"))
         self.autotune = bool(self.autotune)
         if self.target_entropy is not None:
             self.target_entropy = float(self.target_entropy)
-        if not self.hidden or min(self.hidden) <= 0:
-            raise ValueError(f"SACConfig.hidden must be non-empty positive widths, got {self.hidden}")
-        if not (0.0 <= self.gamma <= 1.0 and 0.0 < self.tau <= 1.0):
-            raise ValueError(f"SACConfig: need 0 <= gamma <= 1 and 0 < tau <= 1, got {self.gamma}, {self.tau}")
-        if self.init_alpha <= 0 or self.batch_size <= 0 or self.policy_frequency <= 0:
-            raise ValueError("SACConfig: init_alpha, batch_size and policy_frequency must be positive")
+        if self.init_alpha <= 0:
+            raise ValueError(f"SACConfig: init_alpha must be positive, got {self.init_alpha}")
 
 
 class Actor(nn.Module):
@@ -95,25 +85,16 @@ class Actor(nn.Module):
         return torch.tanh(u), log_prob
 
 
-class SAC:
+class SAC(Agent):
     name = "sac"
+    NETS = ("actor", "qf1", "qf2", "qf1_target", "qf2_target")
+    OPTIMIZERS = ("actor_opt", "q_opt")
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig, device, seed: int):
-        self.obs_dim, self.act_dim, self.cfg = int(obs_dim), int(act_dim), cfg
-        self.device = torch.device(device)
-        self.seed = int(seed)
-
-        # Build on the CPU from our own generator, then move: same weights on any device,
-        # and the caller's global RNG stream is not consumed (fork_rng restores it).
-        init_gen = torch.Generator().manual_seed(self.seed)
-        with torch.random.fork_rng(devices=[]):
-            nets = [Actor(obs_dim, act_dim, cfg.hidden)] + [QNetwork(obs_dim, act_dim, cfg.hidden) for _ in range(2)]
-        for net in nets:
-            init_from_generator(net, init_gen)
-        self.actor, self.qf1, self.qf2 = (n.to(self.device) for n in nets)
-        self.qf1_target, self.qf2_target = copy.deepcopy(self.qf1), copy.deepcopy(self.qf2)
-        for p in list(self.qf1_target.parameters()) + list(self.qf2_target.parameters()):
-            p.requires_grad_(False)
+        super().__init__(obs_dim, act_dim, cfg, device, seed)
+        self.actor, self.qf1, self.qf2 = self.build(
+            lambda: [Actor(obs_dim, act_dim, cfg.hidden)] + [QNetwork(obs_dim, act_dim, cfg.hidden) for _ in range(2)])
+        self.qf1_target, self.qf2_target = frozen_copy(self.qf1), frozen_copy(self.qf2)
 
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.q_opt = torch.optim.Adam(list(self.qf1.parameters()) + list(self.qf2.parameters()), lr=cfg.critic_lr)
@@ -123,24 +104,14 @@ class SAC:
         self.log_alpha = torch.tensor(math.log(cfg.init_alpha), device=self.device, requires_grad=cfg.autotune)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr) if cfg.autotune else None
 
-        # All sampling noise comes from here (seed + 1: not the stream that drew the weights).
-        self.generator = torch.Generator(device=self.device).manual_seed(self.seed + 1)
-        self.num_updates = 0
-
     @property
     def alpha(self) -> float:
         return float(self.log_alpha.exp())
 
-    @torch.no_grad()
-    def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
-        """(N, obs_dim) -> (N, act_dim) in [-1, 1], returned on obs' device."""
-        out_device = obs.device if isinstance(obs, torch.Tensor) else self.device
-        obs = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+    def policy(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
         if deterministic:
-            action = torch.tanh(self.actor(obs)[0])
-        else:
-            action = self.actor.sample(obs, self.generator)[0]
-        return action.to(out_device)
+            return torch.tanh(self.actor(obs)[0])
+        return self.actor.sample(obs, self.generator)[0]
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         """One gradient step on the critics (and, every policy_frequency-th call, on the
@@ -186,41 +157,22 @@ class SAC:
         self.num_updates += 1
 
         # One device sync for all metrics.
-        vals = torch.stack([
+        critic_v, actor_v, alpha_v, alpha_loss_v, q_v, entropy_v = torch.stack([
             critic_loss.detach(), actor_loss.detach(), alpha, alpha_loss.detach(),
             0.5 * (q1.detach().mean() + q2.detach().mean()), entropy,
         ]).tolist()
-        return dict(zip(("critic_loss", "actor_loss", "alpha", "alpha_loss", "q_mean", "entropy"), vals))
+        return metrics(critic_loss=critic_v, actor_loss=actor_v, alpha=alpha_v, alpha_loss=alpha_loss_v,
+                       q_mean=q_v, entropy=entropy_v)
 
     def state_dict(self) -> dict:
-        return {
-            "obs_dim": self.obs_dim,
-            "act_dim": self.act_dim,
-            "actor": self.actor.state_dict(),
-            "qf1": self.qf1.state_dict(),
-            "qf2": self.qf2.state_dict(),
-            "qf1_target": self.qf1_target.state_dict(),
-            "qf2_target": self.qf2_target.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
-            "q_opt": self.q_opt.state_dict(),
-            "log_alpha": self.log_alpha.detach().clone(),
-            "alpha_opt": None if self.alpha_opt is None else self.alpha_opt.state_dict(),
-            "generator": self.generator.get_state(),
-            "num_updates": self.num_updates,
-        }
+        return {**super().state_dict(), "log_alpha": self.log_alpha.detach().clone(),
+                "alpha_opt": None if self.alpha_opt is None else self.alpha_opt.state_dict()}
 
     def load_state_dict(self, sd: dict) -> None:
-        if (int(sd["obs_dim"]), int(sd["act_dim"])) != (self.obs_dim, self.act_dim):
-            raise ValueError(f"SAC.load_state_dict: checkpoint is for obs/act dims {sd['obs_dim']}/{sd['act_dim']}, agent has {self.obs_dim}/{self.act_dim}")
-        for k in ("actor", "qf1", "qf2", "qf1_target", "qf2_target"):
-            getattr(self, k).load_state_dict(sd[k])
-        self.actor_opt.load_state_dict(sd["actor_opt"])
-        self.q_opt.load_state_dict(sd["q_opt"])
+        super().load_state_dict(sd)
         with torch.no_grad():
             self.log_alpha.copy_(sd["log_alpha"])
         if self.alpha_opt is not None:
             if sd["alpha_opt"] is None:
                 raise ValueError("SAC.load_state_dict: checkpoint has no alpha optimizer (autotune was off)")
             self.alpha_opt.load_state_dict(sd["alpha_opt"])
-        self.generator.set_state(sd["generator"].cpu())
-        self.num_updates = int(sd["num_updates"])

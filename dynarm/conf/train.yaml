@@ -27,8 +27,8 @@ train:
   metrics_every: 10           # episodes between /train/metrics records
 
 eval:
-  trials: 500                 # SPEC §5: the same 500 seeded scenarios for every policy
-  task: DynArmEnv2            # evaluation scenarios come from this task's config
+  trials: 500                 # the same 500 seeded scenarios for every policy
+  task: DynArmEnv2            # evaluation scenarios come from this task's config, saved with the run as eval.task_config
   rate: 1.0                   # 1 = policy alone (as at the end of training); <1 keeps some IK term
   at_end: true                # evaluate when training finishes
 

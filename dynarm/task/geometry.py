@@ -1,7 +1,9 @@
-"""Analytic distances between the arm's capsules and upright cylindrical obstacles.
+"""The task's geometry as pure math: the table's slabs, and the analytic distances of the
+arm's capsules to the upright cylinders and to the table top.
 
-Batched torch, no Python loops over envs. PhysX computes the same separations for its
-contacts; a test checks the two agree (collision flag vs ``d_obs``).
+Batched torch, no Python loops over envs, no simulator: PhysX computes the same
+separations for its contacts (a test checks the collision flag against ``d_obs``), and the
+replay draws the same table without loading SAPIEN.
 """
 
 from __future__ import annotations
@@ -9,6 +11,19 @@ from __future__ import annotations
 import torch
 
 from dynarm import arm
+
+
+def table_slabs(table: dict) -> list[tuple[tuple[float, float, float], tuple[float, float, float]]]:
+    """(centre, half size) of each box of the table top: four slabs framing the square
+    opening of half width ``hole_half_width`` around the base axis (one slab without an
+    opening); slabs of zero extent are left out."""
+    (x0, x1), (y0, y1) = table["x"], table["y"]
+    top, th, h = float(table["top_z"]), float(table["thickness"]), float(table["hole_half_width"])
+    z = top - th / 2
+    spans = [((x0, x1), (h, y1)), ((x0, x1), (y0, -h)), ((x0, -h), (-h, h)), ((h, x1), (-h, h))] if h > 0 \
+        else [((x0, x1), (y0, y1))]
+    return [(((a + b) / 2, (u + v) / 2, z), ((b - a) / 2, (v - u) / 2, th / 2))
+            for (a, b), (u, v) in spans if b > a and v > u]
 
 
 def cylinder_sdf(p: torch.Tensor, centre: torch.Tensor, radius: float, half_height: float) -> torch.Tensor:
@@ -63,6 +78,23 @@ def arm_obstacle_distance(
 ) -> torch.Tensor:
     """Signed surface distance of capsules to cylinders: (N, C, M). Negative = penetration."""
     return segment_cylinder_distance(seg, centre, radius, half_height) - seg_radii[None, :, None]
+
+
+def obstacle_distances(frames: torch.Tensor, obstacle_pos: torch.Tensor, cfg: dict) -> torch.Tensor:
+    """(N, C, 2) signed surface distances of the arm to each cylinder at ``obstacle_pos``
+    (N, 2, 3): one row per capsule, or (``ee_only``) a single row for the torch tip."""
+    o = cfg["obstacles"]
+    if cfg["ee_only"]:
+        tip = arm.ee_position(frames)[:, None, None, :].expand(-1, 1, 2, 3)
+        return segment_cylinder_distance(tip, obstacle_pos, o["radius"], o["height"] / 2)
+    radii = arm.CAPSULE_RADII.to(frames.device, frames.dtype)
+    return arm_obstacle_distance(arm.capsule_segments(frames), radii, obstacle_pos, o["radius"], o["height"] / 2)
+
+
+def d_obs(frames: torch.Tensor, obstacle_pos: torch.Tensor, cfg: dict) -> torch.Tensor:
+    """(N,) the observation's and reward's ``d_obs``: the smallest of
+    :func:`obstacle_distances`, 0 at contact or penetration."""
+    return obstacle_distances(frames, obstacle_pos, cfg).flatten(1).amin(dim=1).clamp_min(0.0)
 
 
 def table_clearance(seg: torch.Tensor, seg_radii: torch.Tensor, table: dict, samples: int = 21) -> torch.Tensor:

@@ -1,0 +1,114 @@
+"""What SAC and DDPG share around their update rules: the hyper-parameter check, seeded
+construction, acting, the metrics dict and state dicts.
+
+Determinism: network weights are drawn on the CPU from a generator seeded with ``seed``
+(the caller's global RNG is left untouched) and then moved, so they are the same on any
+device; all sampling noise comes from the agent's own ``self.generator`` (``seed + 1``),
+which is part of ``state_dict``, so a save / load continues bit-identically.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+
+import torch
+import torch.nn as nn
+
+from dynarm.config import ConfigError
+from dynarm.records import ALGO_METRICS
+
+from .nets import init_from_generator
+
+
+def make_config(name: str, cfg_cls: type, hp: Mapping) -> object:
+    """``cfg_cls(**hp)``, refusing unknown keys (a typo must not fall back to a default)."""
+    known = {f.name for f in dataclasses.fields(cfg_cls)}
+    for key in hp:
+        if key not in known:
+            raise ConfigError(f"unknown {name} hyper-parameter {key!r}; known: {', '.join(sorted(known))}")
+    try:
+        return cfg_cls(**hp)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"bad {name} hyper-parameter: {e}") from None
+
+
+def normalise_config(cfg, floats: tuple[str, ...], ints: tuple[str, ...]) -> None:
+    """YAML may hand over lists and strings such as "3e-4": coerce, then check the shared fields."""
+    name = type(cfg).__name__
+    cfg.hidden = tuple(int(h) for h in cfg.hidden)
+    for k in floats:
+        setattr(cfg, k, float(getattr(cfg, k)))
+    for k in ints:
+        setattr(cfg, k, int(getattr(cfg, k)))
+    if not cfg.hidden or min(cfg.hidden) <= 0:
+        raise ValueError(f"{name}.hidden must be non-empty positive widths, got {cfg.hidden}")
+    if not (0.0 <= cfg.gamma <= 1.0 and 0.0 < cfg.tau <= 1.0):
+        raise ValueError(f"{name}: need 0 <= gamma <= 1 and 0 < tau <= 1, got {cfg.gamma}, {cfg.tau}")
+    if cfg.batch_size <= 0 or cfg.policy_frequency <= 0:
+        raise ValueError(f"{name}: batch_size and policy_frequency must be positive")
+
+
+def metrics(**values: float) -> dict[str, float]:
+    """The ALGO_METRICS dict of one update; NaN for the terms it did not compute."""
+    return {k: values.get(k, math.nan) for k in ALGO_METRICS}
+
+
+def frozen_copy(net: nn.Module) -> nn.Module:
+    """A target network: a copy that takes no gradients (it follows by Polyak averaging)."""
+    target = copy.deepcopy(net)
+    for p in target.parameters():
+        p.requires_grad_(False)
+    return target
+
+
+class Agent:
+    """Subclasses set ``NETS`` and ``OPTIMIZERS`` (attribute names saved in the state dict)
+    and define ``policy(obs, deterministic)`` and ``update(batch)``."""
+
+    NETS: tuple[str, ...] = ()
+    OPTIMIZERS: tuple[str, ...] = ()
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg, device, seed: int):
+        self.obs_dim, self.act_dim, self.cfg = int(obs_dim), int(act_dim), cfg
+        self.device = torch.device(device)
+        self.seed = int(seed)
+        self.generator = torch.Generator(device=self.device).manual_seed(self.seed + 1)
+        self.num_updates = 0
+
+    def build(self, make_nets: Callable[[], list[nn.Module]]) -> list[nn.Module]:
+        """The nets ``make_nets`` builds, initialised in order from the seeded CPU generator, on the device."""
+        init_gen = torch.Generator().manual_seed(self.seed)
+        with torch.random.fork_rng(devices=[]):  # construction's own default init must not consume the global RNG
+            nets = make_nets()
+        for net in nets:
+            init_from_generator(net, init_gen)
+        return [net.to(self.device) for net in nets]
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """(N, obs_dim) -> (N, act_dim) in [-1, 1], returned on obs' device."""
+        out_device = obs.device if isinstance(obs, torch.Tensor) else self.device
+        obs = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+        return self.policy(obs, deterministic).to(out_device)
+
+    def state_dict(self) -> dict:
+        return {
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            **{k: getattr(self, k).state_dict() for k in self.NETS + self.OPTIMIZERS},
+            "generator": self.generator.get_state(),
+            "num_updates": self.num_updates,
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        name = type(self).__name__
+        if (int(sd["obs_dim"]), int(sd["act_dim"])) != (self.obs_dim, self.act_dim):
+            raise ValueError(f"{name}.load_state_dict: checkpoint is for obs/act dims {sd['obs_dim']}/{sd['act_dim']}, "
+                             f"agent has {self.obs_dim}/{self.act_dim}")
+        for k in self.NETS + self.OPTIMIZERS:
+            getattr(self, k).load_state_dict(sd[k])
+        self.generator.set_state(sd["generator"].cpu())
+        self.num_updates = int(sd["num_updates"])

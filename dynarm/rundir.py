@@ -1,0 +1,341 @@
+"""A run directory on disk: its ``config.yaml`` (what a run config holds, its identity and
+diff), its checkpoints and trained agent, and setting recorded files aside.
+
+Every way a run directory can be broken — a missing, truncated or corrupt file, a
+``config.yaml`` that is not YAML, not a mapping, not a dynarm run config, or has missing
+keys or wrong types — is a :class:`RunDirError` with a one-line message; every entry point
+prints it as ``error: ...`` and exits with status 2. Nothing here deletes recorded data:
+files are written atomically (temporary name, then rename) and old recordings are moved
+aside, never removed.
+
+    <run>/config.yaml                 the resolved config (``eval.task_config``: the scenario definition)
+    <run>/checkpoints/latest.pt       every checkpoint_every episodes: format, config identity, full state
+    <run>/checkpoints/final_agent.pt  the trained agent's state dict
+    <run>/mcap/{train,eval}-NNNNN.mcap
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import sys
+import time
+import zipfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import torch
+import yaml
+
+from dynarm.config import (
+    ConfigError,
+    apply_overrides,
+    available_tasks,
+    load_task_config,
+)
+from dynarm.variants import EXECUTION_SWITCHES, VARIANTS
+
+CHECKPOINT_FORMAT = 1
+CHECKPOINT_KEYS = ("agent", "buffer", "gen", "env_rng", "episodes_done", "global_step", "updates", "update_credit",
+                   "wall_time", "file_index")
+# Keys that may differ between an interrupted run and its resumption.
+RESUME_FREE = ("resume", "progress", "torch_threads", "run_dir", "out_dir")
+
+
+class RunDirError(ConfigError):
+    """A run directory (or a file in it) that cannot be used; the message is one line."""
+
+
+def one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text[:200]}{'...' if len(text) > 200 else ''}"
+
+
+# ---------------------------------------------------------------------------- the run config
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+# key -> (test, what it must be); checked in this order.
+SETTINGS = {
+    "variant": (lambda v: v in VARIANTS, "one of " + ", ".join(VARIANTS)),
+    "seed": (lambda v: _is_int(v) and v >= 0, "an integer >= 0"),
+    "episodes": (lambda v: _is_int(v) and v > 0, "an integer > 0"),
+    "num_envs": (lambda v: _is_int(v) and v > 0, "an integer > 0"),
+    "sim_backend": (lambda v: v in ("physx_cpu", "physx_cuda"), "physx_cpu or physx_cuda"),
+    "device": (lambda v: v in ("auto", "cpu", "cuda"), "auto, cpu or cuda"),
+    "torch_threads": (lambda v: _is_int(v) and v > 0, "an integer > 0"),
+    "resume": (lambda v: isinstance(v, bool), "true or false"),
+    "progress": (lambda v: isinstance(v, bool), "true or false"),
+    "out_dir": (lambda v: isinstance(v, str), "a path"),
+    "run_dir": (lambda v: v is None or isinstance(v, str), "a path or null"),
+    "train.buffer_size": (lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
+    "train.learning_starts": (lambda v: _is_int(v) and v >= 0, "an integer >= 0"),
+    "train.updates_per_step": (lambda v: _is_number(v) and 0 <= v <= 64, "a number in [0, 64]"),
+    "train.checkpoint_every": (lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
+    "train.metrics_every": (lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
+    "eval.trials": (lambda v: _is_int(v) and v >= 0, "an integer >= 0"),
+    "eval.task": (lambda v: v in available_tasks(), "one of " + ", ".join(available_tasks())),
+    "eval.rate": (lambda v: _is_number(v) and 0 <= v <= 1, "a number in [0, 1]"),
+    "eval.at_end": (lambda v: isinstance(v, bool), "true or false"),
+}
+
+
+def _get(c: dict, dotted: str):
+    node = c
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise ConfigError(f"the config has no key {dotted}")
+        node = node[part]
+    return node
+
+
+def check_settings(c: dict) -> None:
+    """The run's own settings (everything but ``task`` and ``algo``); ConfigError if one is bad."""
+    for key, (ok, what) in SETTINGS.items():
+        v = _get(c, key)
+        if not ok(v):
+            raise ConfigError(f"{key}={v!r} must be {what}")
+    if c["sim_backend"] == "physx_cpu" and c["num_envs"] != 1:
+        raise ConfigError("physx_cpu runs one env per process: use num_envs=1, or sim_backend=physx_cuda")
+    if c["sim_backend"] == "physx_cuda" and not torch.cuda.is_available():
+        raise ConfigError("sim_backend=physx_cuda needs a CUDA device, and torch sees none")
+    if c["device"] == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device=cuda but torch sees no CUDA device")
+
+
+def _flat_keys(d: dict, prefix: str = "") -> set[str]:
+    out = set()
+    for k, v in d.items():
+        out |= _flat_keys(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}"}
+    return out
+
+
+def check_task_config(task: dict, where: str) -> None:
+    """A task config as saved in a run: every key of its YAML defaults, each of the right
+    type, shape and range, and no other key."""
+    if not isinstance(task, dict) or not isinstance(task.get("name"), str):
+        raise ConfigError(f"{where} must be a task config (a mapping with a name)")
+    checked = apply_overrides(load_task_config(task["name"]), {k: v for k, v in task.items() if k != "name"})
+    missing = sorted(_flat_keys(checked) - _flat_keys(task))
+    if missing:
+        raise ConfigError(f"{where} lacks {', '.join(missing[:4])}")
+
+
+def eval_task_config(c: dict) -> dict:
+    """The evaluation scenario definition: eval.task's config with the run's execution switches."""
+    task = load_task_config(c["eval"]["task"])
+    for k in EXECUTION_SWITCHES:
+        task[k] = c["task"][k]
+    return task
+
+
+def check_config(c: dict) -> None:
+    """A whole resolved run config, as written to config.yaml; ConfigError if anything is bad."""
+    from dynarm.algos import algo_config
+
+    check_settings(c)
+    check_task_config(c["task"], "task")
+    check_task_config(_get(c, "eval.task_config"), "eval.task_config")
+    if c["eval"]["task_config"]["name"] != c["eval"]["task"]:
+        raise ConfigError(f"eval.task_config is not the config of eval.task {c['eval']['task']}")
+    algo = _get(c, "algo")
+    if not isinstance(algo, dict) or not isinstance(algo.get("name"), str):
+        raise ConfigError("algo must be a mapping with a name")
+    algo_config(algo["name"], {k: v for k, v in algo.items() if k != "name"})
+
+
+def config_identity(c: dict) -> str:
+    """Hash of everything that determines the run (checkpoints carry it)."""
+    core = {k: v for k, v in c.items() if k not in RESUME_FREE}
+    return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Keys whose values differ, as ``key: a (run) vs b (now)`` lines (resume-free keys left out)."""
+    out = []
+    for k in sorted(set(a) | set(b)):
+        if not prefix and k in RESUME_FREE:
+            continue
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += config_diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.append(f"{prefix}{k}: {va!r} (run) vs {vb!r} (now)")
+    return out
+
+
+# What names a run (the analysis tools need no more).
+IDENTITY = {
+    "task.name": (lambda v: isinstance(v, str), "a task name"),
+    "algo.name": (lambda v: isinstance(v, str), "an algorithm name"),
+    "variant": SETTINGS["variant"],
+    "seed": SETTINGS["seed"],
+}
+
+
+def read_config(run_dir: Path) -> dict:
+    """``config.yaml`` as a mapping that names a dynarm run (the IDENTITY keys); RunDirError otherwise."""
+    path = Path(run_dir) / "config.yaml"
+    if not Path(run_dir).is_dir():
+        raise RunDirError(f"{run_dir}: no such run directory")
+    if not path.is_file():
+        raise RunDirError(f"{run_dir} is not a run directory (no config.yaml)")
+    try:
+        c = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError, OSError) as e:
+        raise RunDirError(f"{path}: not readable YAML ({one_line(e)})") from None
+    if not isinstance(c, dict):
+        raise RunDirError(f"{path}: not a mapping (a run config is key: value pairs)")
+    if not any(k in c for k in ("task", "algo", "variant", "seed")):
+        raise RunDirError(f"{path}: not a dynarm run config (no task, algo, variant or seed)")
+    for key, (ok, what) in IDENTITY.items():
+        try:
+            v = _get(c, key)
+        except ConfigError as e:
+            raise RunDirError(f"{path}: {e}") from None
+        if not ok(v):
+            raise RunDirError(f"{path}: {key}={v!r} must be {what}")
+    return c
+
+
+def load_config(run_dir: Path) -> dict:
+    """``config.yaml``, checked whole (every key a run reads, with its type and range)."""
+    c = read_config(run_dir)
+    try:
+        check_config(c)
+    except ConfigError as e:
+        raise RunDirError(f"{Path(run_dir) / 'config.yaml'}: {e}") from None
+    return c
+
+
+def write_config(run_dir: Path, c: dict) -> None:
+    _atomic(Path(run_dir) / "config.yaml", lambda tmp: tmp.write_text(yaml.safe_dump(c, sort_keys=False)))
+
+
+# ---------------------------------------------------------------------------- checkpoints and the agent
+def _atomic(path: Path, write) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    write(tmp)
+    os.replace(tmp, path)  # a crash mid-write leaves the previous file whole
+
+
+def _torch_load(path: Path):
+    if not path.is_file():
+        raise RunDirError(f"{path}: missing")
+    if why := _intact(path):  # torch.load does not check the CRCs of tensor data
+        raise RunDirError(why)
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # truncated, corrupt, not a torch file, or objects weights_only refuses
+        raise RunDirError(f"cannot read checkpoint {path}: {one_line(e)}") from None
+
+
+@contextmanager
+def reading(path: Path):
+    """Turn a failure to load a file's contents into objects into a one-line RunDirError."""
+    try:
+        yield
+    except RunDirError:
+        raise
+    except Exception as e:
+        raise RunDirError(f"{path} does not fit this run: {one_line(e)}") from None
+
+
+def save_checkpoint(path: Path, identity: str, **state) -> None:
+    _atomic(path, lambda tmp: torch.save(dict(format=CHECKPOINT_FORMAT, config_identity=identity, **state), tmp))
+
+
+def load_checkpoint(path: Path, identity: str) -> dict:
+    state = _torch_load(path)
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        got = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise RunDirError(f"checkpoint {path} has format {got!r}, expected {CHECKPOINT_FORMAT}")
+    if state.get("config_identity") != identity:
+        raise RunDirError(f"checkpoint {path} is from a different config "
+                          f"(identity {state.get('config_identity')} != {identity})")
+    missing = [k for k in CHECKPOINT_KEYS if k not in state]
+    if missing:
+        raise RunDirError(f"checkpoint {path} lacks {', '.join(missing)}")
+    return state
+
+
+def save_agent(run_dir: Path, agent) -> None:
+    _atomic(Path(run_dir) / "checkpoints" / "final_agent.pt", lambda tmp: torch.save(agent.state_dict(), tmp))
+
+
+def load_agent(run_dir: Path, c: dict, obs_dim: int, device: torch.device):
+    """The run's trained agent: ``final_agent.pt``, or the agent in ``latest.pt`` if training
+    did not finish."""
+    from dynarm.algos import make_algo
+
+    ckpt = Path(run_dir) / "checkpoints"
+    path = ckpt / "final_agent.pt"
+    if path.exists():
+        state = _torch_load(path)
+    elif (ckpt / "latest.pt").exists():
+        path = ckpt / "latest.pt"
+        state = load_checkpoint(path, config_identity(c))["agent"]
+    else:
+        raise RunDirError(f"{run_dir} has no trained agent (checkpoints/final_agent.pt or latest.pt)")
+    agent = make_algo(c["algo"]["name"], obs_dim, 6, {k: v for k, v in c["algo"].items() if k != "name"},
+                      device=device, seed=c["seed"])
+    with reading(path):
+        agent.load_state_dict(state)
+    return agent
+
+
+def _intact(path: Path) -> str | None:
+    """Why a torch checkpoint file is damaged (its zip directory and CRCs), without unpickling it."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            bad = z.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:
+        return f"cannot read checkpoint {path}: truncated or corrupt ({one_line(e)})"
+    return f"cannot read checkpoint {path}: corrupt (bad CRC in {bad})" if bad else None
+
+
+def problems(run_dir: Path) -> list[str]:
+    """What is broken in the files a run directory holds (a missing file is not a problem here:
+    each entry point asks for the files it needs). Cheap: checkpoints are not unpickled."""
+    run_dir = Path(run_dir)
+    out = []
+    if (run_dir / "config.yaml").exists():
+        try:
+            read_config(run_dir)
+        except RunDirError as e:
+            out.append(str(e))
+    for name in ("latest.pt", "final_agent.pt"):
+        path = run_dir / "checkpoints" / name
+        if path.exists() and (why := _intact(path)):
+            out.append(why)
+    return out
+
+
+def check_files(run_dir: Path) -> None:
+    """RunDirError for the first of :func:`problems`."""
+    found = problems(run_dir)
+    if found:
+        raise RunDirError(found[0])
+
+
+# ---------------------------------------------------------------------------- recorded files
+def set_aside(files: list[Path], why: str) -> None:
+    """Move recorded files into ``set-aside-<why>-<time>/`` beside them instead of deleting them."""
+    if not files:
+        return
+    stem = files[0].parent / f"set-aside-{why}-{time.strftime('%Y%m%d-%H%M%S')}"
+    dest, k = stem, 1
+    while dest.exists():  # never move a file onto an earlier set-aside one
+        k += 1
+        dest = stem.with_name(f"{stem.name}-{k}")
+    dest.mkdir(parents=True)
+    for p in files:
+        shutil.move(str(p), dest / p.name)
+    print(f"note: moved {len(files)} MCAP file(s) to {dest} ({why})", file=sys.stderr)
