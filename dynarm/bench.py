@@ -4,6 +4,10 @@
 
     python -m dynarm.bench baselines [--trials 500]
 
+    python -m dynarm.bench updates [--threads 1 2] [--seconds 2] [--rounds 5]
+
+    python -m dynarm.bench train [--task DynArmEnv2] [--episodes 200] [--threads 1]
+
 ``baselines``: the evaluation protocol (seeded DynArmEnv2 scenarios) run by two policies that
 need no training: uniform random actions (traditional execution) and IK alone (guided
 execution at rate 0) — the floor and the scripted reference for a learned policy.
@@ -13,6 +17,16 @@ contacts, distances and reward included; episodes reset when they end) next to
 ManiSkill's own ``Empty-v1`` (its default robot, random actions) in the same process,
 and their ratio. With ``--backend physx_cuda --num-envs N`` both run batched on the GPU
 and the figures are env-steps/s (N envs per step).
+
+``updates``: dynarm's SAC and DDPG update steps (buffer sample included) next to plain
+reference loops written below in CleanRL's style (two separate critic MLPs, autograd,
+``torch.optim.Adam``, a Python Polyak loop; 12-dim obs, 6-dim action, 256x256, batch 256),
+in the same process and thread count, in alternating rounds: updates/s and the ratio.
+
+``train``: a short improved-SAC run of the trainer at its defaults (updates_per_step 1,
+step math compiled), twice — recording every step to MCAP, and not recording — with
+env steps/s, updates/s, what recording costs, and the wall clock projected for the
+task's full budget.
 """
 
 from __future__ import annotations
@@ -137,6 +151,188 @@ def bench_baselines(trials: int, task: str = "DynArmEnv2") -> dict[str, dict]:
     return out
 
 
+# ---------------------------------------------------------------------------- updates
+OBS, ACT, HIDDEN, BATCH = 12, 6, 256, 256
+
+
+def _reference_sac():
+    """CleanRL's sac_continuous_action.py update, on random data: the yardstick."""
+    import torch.nn as nn
+    import torch.nn.functional as F
+
+    def mlp(i, o):
+        return nn.Sequential(nn.Linear(i, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, o))
+
+    class Actor(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.trunk = nn.Sequential(nn.Linear(OBS, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU())
+            self.mean, self.log_std = nn.Linear(HIDDEN, ACT), nn.Linear(HIDDEN, ACT)
+
+        def sample(self, o):
+            h = self.trunk(o)
+            mean, log_std = self.mean(h), self.log_std(h).clamp(-5, 2)
+            std = log_std.exp()
+            x = mean + std * torch.randn_like(mean)
+            a = torch.tanh(x)
+            log_pi = (-0.5 * ((x - mean) / std) ** 2 - log_std - 0.9189385).sum(1) - torch.log(1 - a.pow(2) + 1e-6).sum(1)
+            return a, log_pi
+
+    actor, q1, q2, q1_t, q2_t = Actor(), mlp(OBS + ACT, 1), mlp(OBS + ACT, 1), mlp(OBS + ACT, 1), mlp(OBS + ACT, 1)
+    q1_t.load_state_dict(q1.state_dict())
+    q2_t.load_state_dict(q2.state_dict())
+    q_opt = torch.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=3e-4)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=3e-4)
+    log_alpha = torch.zeros(1, requires_grad=True)
+    alpha_opt = torch.optim.Adam([log_alpha], lr=3e-4)
+    data = _random_data()
+
+    def update():
+        i = torch.randint(0, len(data[0]), (BATCH,))
+        o, a, r, o2, d = (x[i] for x in data)
+        alpha = log_alpha.exp().detach()
+        with torch.no_grad():
+            a2, lp2 = actor.sample(o2)
+            x2 = torch.cat([o2, a2], 1)
+            y = r + 0.99 * (1 - d) * (torch.min(q1_t(x2), q2_t(x2)).squeeze(1) - alpha * lp2)
+        x = torch.cat([o, a], 1)
+        q_loss = F.mse_loss(q1(x).squeeze(1), y) + F.mse_loss(q2(x).squeeze(1), y)
+        q_opt.zero_grad()
+        q_loss.backward()
+        q_opt.step()
+        pi, lp = actor.sample(o)
+        xp = torch.cat([o, pi], 1)
+        actor_loss = (alpha * lp - torch.min(q1(xp), q2(xp)).squeeze(1)).mean()
+        actor_opt.zero_grad()
+        actor_loss.backward()
+        actor_opt.step()
+        alpha_loss = (-log_alpha.exp() * (lp.detach() - ACT)).mean()
+        alpha_opt.zero_grad()
+        alpha_loss.backward()
+        alpha_opt.step()
+        with torch.no_grad():
+            for net, tgt in ((q1, q1_t), (q2, q2_t)):
+                for p, tp in zip(net.parameters(), tgt.parameters()):
+                    tp.mul_(0.995).add_(0.005 * p)
+
+    return update
+
+
+def _reference_ddpg():
+    """CleanRL's ddpg_continuous_action.py update, on random data."""
+    import copy
+
+    import torch.nn as nn
+    import torch.nn.functional as F
+
+    def mlp(i, o):
+        return nn.Sequential(nn.Linear(i, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, o))
+
+    actor, qf = mlp(OBS, ACT), mlp(OBS + ACT, 1)
+    actor_t, qf_t = copy.deepcopy(actor), copy.deepcopy(qf)
+    q_opt, actor_opt = torch.optim.Adam(qf.parameters(), lr=3e-4), torch.optim.Adam(actor.parameters(), lr=3e-4)
+    data = _random_data()
+
+    def update():
+        i = torch.randint(0, len(data[0]), (BATCH,))
+        o, a, r, o2, d = (x[i] for x in data)
+        with torch.no_grad():
+            y = r + 0.99 * (1 - d) * qf_t(torch.cat([o2, torch.tanh(actor_t(o2))], 1)).squeeze(1)
+        q_loss = F.mse_loss(qf(torch.cat([o, a], 1)).squeeze(1), y)
+        q_opt.zero_grad()
+        q_loss.backward()
+        q_opt.step()
+        actor_loss = -qf(torch.cat([o, torch.tanh(actor(o))], 1)).mean()
+        actor_opt.zero_grad()
+        actor_loss.backward()
+        actor_opt.step()
+        with torch.no_grad():
+            for net, tgt in ((actor, actor_t), (qf, qf_t)):
+                for p, tp in zip(net.parameters(), tgt.parameters()):
+                    tp.mul_(0.995).add_(0.005 * p)
+
+    return update
+
+
+def _random_data(n: int = 100_000):
+    g = torch.Generator().manual_seed(0)
+    return (torch.randn(n, OBS, generator=g), 2 * torch.rand(n, ACT, generator=g) - 1, torch.randn(n, generator=g),
+            torch.randn(n, OBS, generator=g), (torch.rand(n, generator=g) < 0.02).float())
+
+
+def _ours(name: str):
+    from dynarm.algos import ReplayBuffer, make_algo
+
+    agent = make_algo(name, OBS, ACT, {}, "cpu", seed=0)
+    buffer = ReplayBuffer(100_000, OBS, ACT)
+    buffer.add(*_random_data())
+    gen = torch.Generator().manual_seed(1)
+    return lambda: agent.update(buffer.sample(BATCH, gen))
+
+
+def bench_updates(threads: list[int], seconds: float, rounds: int) -> list[dict]:
+    """Updates/s of ours and the reference per algorithm and thread count: alternating
+    rounds of ``seconds`` each, medians."""
+    import statistics
+
+    out = []
+    for t in threads:
+        torch.set_num_threads(t)
+        for algo, reference in (("SAC", _reference_sac), ("DDPG", _reference_ddpg)):
+            fns = {"reference": reference(), "dynarm": _ours(algo.lower())}
+            for f in fns.values():
+                for _ in range(20):  # warm-up
+                    f()
+            rates: dict[str, list[float]] = {k: [] for k in fns}
+            for _ in range(rounds):
+                for k, f in fns.items():
+                    n, t0 = 0, time.perf_counter()
+                    while time.perf_counter() - t0 < seconds:
+                        f()
+                        n += 1
+                    rates[k].append(n / (time.perf_counter() - t0))
+            med = {k: statistics.median(v) for k, v in rates.items()}
+            out.append(dict(algo=algo, threads=t, reference=med["reference"], dynarm=med["dynarm"],
+                            ratio=med["dynarm"] / med["reference"]))
+    return out
+
+
+# ---------------------------------------------------------------------------- train
+# Average episode length of a full improved-SAC run, for the projection: the learning check's
+# DynArmEnv1 seeds 0 and 1 ran 230,325 and 235,763 env steps in 5,000 episodes.
+STEPS_PER_EPISODE = 46.6
+
+
+def bench_train(task: str, episodes: int, threads: int, learning_starts: int) -> dict:
+    import tempfile
+
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from dynarm import train as trainer
+
+    conf = str(Path(trainer.__file__).parent / "conf")
+    resolve_config, train = trainer.resolve_config, trainer.train
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp, initialize_config_dir(config_dir=conf, version_base=None):
+        # A first, untimed run compiles the step math (the later ones reuse its kernels).
+        for name, n, record in (("warm-up", 3, False), ("record", episodes, True), ("no_record", episodes, False)):
+            cfg = compose("train", overrides=[
+                f"task={task}", f"episodes={n}", f"train.learning_starts={learning_starts}",
+                f"torch_threads={threads}", f"record={str(record).lower()}", "eval.at_end=false", "progress=false",
+                f"run_dir={tmp}/{name}"])
+            out[name] = train(resolve_config(cfg))
+        full = compose("train", overrides=[f"task={task}"]).task.train_episodes
+    on, off = out["record"], out["no_record"]
+    per_step_on, per_step_off = on["seconds"] / on["env_steps"], off["seconds"] / off["env_steps"]
+    # full run: env time per step + one update per step (updates_per_step = 1)
+    per_step_full = 1 / on["env_steps_per_s"] + 1 / on["updates_per_s"]
+    return dict(task=task, threads=threads, full_episodes=full, on=on, off=off,
+                recording_share=(per_step_on - per_step_off) / per_step_on,
+                projected_min=full * STEPS_PER_EPISODE * per_step_full / 60)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="dynarm benchmarks")
     sub = p.add_subparsers(dest="what", required=True)
@@ -146,9 +342,35 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--num-envs", type=int, default=1)
     e.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest for one env)")
     e.add_argument("--profile", action="store_true", help="also profile DynArmEnv2's step (cProfile, top functions by cumulative time)")
+    u = sub.add_parser("updates", help="SAC and DDPG update steps next to plain CleanRL-style loops")
+    u.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    u.add_argument("--seconds", type=float, default=2.0, help="length of one timing round")
+    u.add_argument("--rounds", type=int, default=5)
+    t = sub.add_parser("train", help="a short training run: env steps/s, updates/s, recording cost, projection")
+    t.add_argument("--task", default="DynArmEnv2", choices=["DynArmEnv1", "DynArmEnv2"])
+    t.add_argument("--episodes", type=int, default=200)
+    t.add_argument("--threads", type=int, default=1, help="torch threads of the training process")
+    t.add_argument("--learning-starts", type=int, default=2000, help="env steps before the first update")
     b = sub.add_parser("baselines", help="random and IK-only policies on the evaluation scenarios")
     b.add_argument("--trials", type=int, default=500)
     a = p.parse_args(argv)
+    if a.what == "updates":
+        print(f"{'algo':<5} {'threads':>7} {'reference upd/s':>15} {'dynarm upd/s':>12} {'ratio':>6}")
+        for r in bench_updates(a.threads, a.seconds, a.rounds):
+            print(f"{r['algo']:<5} {r['threads']:>7} {r['reference']:>15.1f} {r['dynarm']:>12.1f} {r['ratio']:>6.2f}")
+        print("(target: SAC ratio >= 2 at 1 and 2 threads)")
+        return 0
+    if a.what == "train":
+        r = bench_train(a.task, a.episodes, a.threads, a.learning_starts)
+        print(f"{a.task}, {a.episodes} episodes of improved SAC, updates_per_step 1, torch threads {a.threads}")
+        print(f"{'recording':<10} {'env steps':>9} {'updates':>8} {'seconds':>8} {'env steps/s':>11} {'updates/s':>9}")
+        for name, x in (("on", r["on"]), ("off", r["off"])):
+            print(f"{name:<10} {x['env_steps']:>9} {x['updates']:>8} {x['seconds']:>8.1f} {x['env_steps_per_s']:>11.0f} "
+                  f"{x['updates_per_s']:>9.1f}")
+        print(f"recording costs {100 * r['recording_share']:.1f} % of a training step's wall clock (target <= 5 %)")
+        print(f"projected full run ({r['full_episodes']} episodes x {STEPS_PER_EPISODE} steps, one update per step): "
+              f"{r['projected_min']:.0f} min")
+        return 0
     if a.what == "baselines":
         torch.set_num_threads(1)
         print(f"{a.trials} DynArmEnv2 evaluation scenarios (improved reward)")

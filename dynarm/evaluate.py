@@ -53,7 +53,8 @@ def evaluate_run(run_dir: Path, *, trials: int | None = None, rate: float | None
         rundir.set_aside(existing, "replaced-eval")
 
     task = c["eval"]["task_config"]
-    env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task)
+    env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task,
+                   compile=c["compile"])
     env.set_rate(rate)
     # The eval files carry the scene they were recorded in (eval_task_config) beside the run's config.
     recorder = RunRecorder(mcap_dir, "eval", {**c, "eval_task_config": task})

@@ -314,3 +314,23 @@ def read_config(mcap_path: Path | str) -> dict:
             except Exception as e:
                 raise ValueError(f"{path}: cannot read MCAP metadata ({type(e).__name__}: {e})") from None
     raise KeyError(f"{path}: no 'config' metadata in this MCAP file")
+
+
+class NullRecorder:
+    """A RunRecorder that writes nothing (``record=false``: benchmarks of what recording costs)."""
+
+    def __init__(self, start_index: int = 0):
+        self._index = int(start_index)
+
+    def write_episode(self, steps, summary) -> None:
+        pass
+
+    def write_metrics(self, metrics) -> None:
+        pass
+
+    def rotate(self) -> int:
+        self._index += 1
+        return self._index
+
+    def close(self) -> None:
+        pass

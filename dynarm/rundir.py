@@ -73,6 +73,8 @@ SETTINGS = {
     "torch_threads": (lambda v: _is_int(v) and v > 0, "an integer > 0"),
     "resume": (lambda v: isinstance(v, bool), "true or false"),
     "progress": (lambda v: isinstance(v, bool), "true or false"),
+    "compile": (lambda v: isinstance(v, bool), "true or false"),
+    "record": (lambda v: isinstance(v, bool), "true or false"),
     "out_dir": (lambda v: isinstance(v, str), "a path"),
     "run_dir": (lambda v: v is None or isinstance(v, str), "a path or null"),
     "train.buffer_size": (lambda v: _is_int(v) and v >= 1, "an integer >= 1"),

@@ -12,6 +12,8 @@ stores the policy's own action ``a_t`` whatever was executed.
 
 from __future__ import annotations
 
+import hashlib
+import math
 import sys
 import time
 from pathlib import Path
@@ -38,8 +40,12 @@ for _name in available_tasks():
     _cs.store(group="task", name=_name, node=OmegaConf.load(TASKS_DIR / f"{_name}.yaml"))
 
 
-def resolve_config(cfg: DictConfig) -> dict:
-    """The validated plain-dict run config (what config.yaml holds); ConfigError if bad."""
+def resolve_config(cfg: DictConfig, overrides_name: str = "") -> dict:
+    """The validated plain-dict run config (what config.yaml holds); ConfigError if bad.
+
+    ``overrides_name``: the command line's other overrides (Hydra's ``override_dirname``); a
+    hash of it ends the run directory's name, so runs differing in any of them never share one.
+    """
     from dynarm.algos import algo_config
 
     try:
@@ -59,7 +65,10 @@ def resolve_config(cfg: DictConfig) -> dict:
     c["eval"]["task_config"] = rundir.eval_task_config(c)
     algo_config(c["algo"]["name"], {k: v for k, v in c["algo"].items() if k != "name"})
     if c["run_dir"] is None:
-        c["run_dir"] = str(Path(c["out_dir"]) / f"{task['name']}-{c['algo']['name']}-{c['variant']}-s{c['seed']}")
+        name = f"{task['name']}-{c['algo']['name']}-{c['variant']}-s{c['seed']}"
+        if overrides_name:  # a short hash: the overrides themselves may hold characters no path should
+            name += "-" + hashlib.sha256(overrides_name.encode()).hexdigest()[:8]
+        c["run_dir"] = str(Path(c["out_dir"]) / name)
     return c
 
 
@@ -81,11 +90,14 @@ def open_run(c: dict) -> dict | None:
     return rundir.load_checkpoint(ckpt, rundir.config_identity(c)) if ckpt.exists() else None
 
 
-def train(c: dict) -> Path:
+def train(c: dict) -> dict:
+    """Run (or continue) the training of config ``c``; returns its figures: ``run_dir``,
+    ``episodes``, ``env_steps``, ``updates``, ``seconds`` (this process), ``env_steps_per_s``
+    (time outside updates), ``updates_per_s`` (time in updates)."""
     from tqdm import tqdm
 
     from dynarm.algos import ReplayBuffer, make_algo
-    from dynarm.recording import RunRecorder
+    from dynarm.recording import NullRecorder, RunRecorder
     from dynarm.rollout import Episodes
     from dynarm.task import make_env
     from dynarm.task.rewards import guidance_rate
@@ -96,7 +108,8 @@ def train(c: dict) -> Path:
     state = open_run(c)
     device = torch.device(c["device"])
     task, train_cfg = c["task"], c["train"]
-    env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task)
+    env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task,
+                   compile=c["compile"])
     n = env.num_envs
     agent = make_algo(c["algo"]["name"], env.obs_dim, 6, {k: v for k, v in c["algo"].items() if k != "name"},
                       device=device, seed=c["seed"])
@@ -121,7 +134,8 @@ def train(c: dict) -> Path:
                           if int(p.stem.split("-")[1]) >= counts["file_index"]], "after-checkpoint")
     episodes_done, global_step, updates = counts["episodes_done"], counts["global_step"], counts["updates"]
     update_credit, wall_offset = counts["update_credit"], counts["wall_time"]
-    recorder = RunRecorder(mcap_dir, "train", c, start_index=counts["file_index"])
+    recorder = (RunRecorder(mcap_dir, "train", c, start_index=counts["file_index"]) if c["record"]
+                else NullRecorder(counts["file_index"]))
     t0 = time.perf_counter()
     episodes = Episodes(env, recorder, first_episode=episodes_done, clock=lambda: wall_offset + time.perf_counter() - t0)
 
@@ -131,7 +145,7 @@ def train(c: dict) -> Path:
     env.set_rate(rate_now())
     obs = episodes.start()
     recent: list[dict] = []
-    metrics_acc: dict[str, list[float]] = {}
+    period_updates = 0  # updates since the last /train/metrics record
     every = train_cfg["checkpoint_every"]
     next_checkpoint = (episodes_done // every + 1) * every
     t_updates = 0.0
@@ -154,9 +168,9 @@ def train(c: dict) -> Path:
             update_credit += train_cfg["updates_per_step"] * n
             tu = time.perf_counter()
             while update_credit >= 1.0:
-                for k, v in agent.update(buffer.sample(agent.cfg.batch_size, gen)).items():
-                    metrics_acc.setdefault(k, []).append(v)
+                agent.update(buffer.sample(agent.cfg.batch_size, gen))
                 updates += 1
+                period_updates += 1
                 update_credit -= 1.0
             t_updates += time.perf_counter() - tu
         # record the step; write, summarise and count finished episodes
@@ -170,16 +184,16 @@ def train(c: dict) -> Path:
             bar.update(1)
             if episodes_done % train_cfg["metrics_every"] == 0:
                 el = time.perf_counter() - t0
+                means = agent.metrics()  # over the period's updates; NaN for a term none computed
                 recorder.write_metrics(dict(
                     episode=episodes_done, env_steps=global_step, updates=updates,
-                    # None before the first update (and for terms an algorithm lacks: NaN -> null)
-                    **{k: (sum(metrics_acc[k]) / len(metrics_acc[k]) if metrics_acc.get(k) else None)
-                       for k in ALGO_METRICS},
+                    # None before the first update and for terms an algorithm lacks
+                    **{k: (None if period_updates == 0 or math.isnan(means[k]) else means[k]) for k in ALGO_METRICS},
                     updates_per_s=(updates - updates_at_start) / max(t_updates, 1e-9),
                     env_steps_per_s=(global_step - steps_at_start) / max(el - t_updates, 1e-9),
                     wall_time=wall_offset + el,
                 ))
-                metrics_acc = {}
+                period_updates = 0
         if c["progress"]:
             bar.set_postfix_str(
                 f"steps/s {(global_step - steps_at_start) / (time.perf_counter() - t0):.0f}  "
@@ -203,27 +217,39 @@ def train(c: dict) -> Path:
     bar.close()
     recorder.close()
     el = time.perf_counter() - t0
+    stats = dict(run_dir=run_dir, episodes=episodes_done, env_steps=global_step, updates=updates, seconds=el,
+                 env_steps_per_s=(global_step - steps_at_start) / max(el - t_updates, 1e-9),
+                 updates_per_s=(updates - updates_at_start) / max(t_updates, 1e-9))
     n_recent = max(len(recent), 1)
     print(f"trained {episodes_done} episodes ({global_step} env steps, {updates} updates) in {el:.0f} s: "
-          f"env {(global_step - steps_at_start) / max(el - t_updates, 1e-9):.0f} steps/s, "
-          f"{(updates - updates_at_start) / max(t_updates, 1e-9):.0f} updates/s; last {len(recent)} episodes "
-          f"{sum(r['success'] for r in recent) / n_recent:.0%} success -> {run_dir}")
+          f"env {stats['env_steps_per_s']:.0f} steps/s, {stats['updates_per_s']:.0f} updates/s; last {len(recent)} "
+          f"episodes {sum(r['success'] for r in recent) / n_recent:.0%} success -> {run_dir}")
     rundir.save_agent(run_dir, agent)
     env.close()
-    return run_dir
+    return stats
+
+
+class JobFailed(Exception):
+    """One job of a sweep failed (its error is printed); the sweep runs the others."""
 
 
 @hydra.main(version_base=None, config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> None:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    hc = HydraConfig.get()
     try:
-        c = resolve_config(cfg)
-        run_dir = train(c)
+        c = resolve_config(cfg, hc.job.override_dirname)
+        run_dir = train(c)["run_dir"]
         if c["eval"]["at_end"] and c["eval"]["trials"] > 0:
             from dynarm.evaluate import evaluate_run
 
             evaluate_run(run_dir, progress=c["progress"])
     except ConfigError as e:  # (RunDirError is one)
         print(f"error: {e}", file=sys.stderr)
+        if hc.mode == RunMode.MULTIRUN:  # Hydra records the job as failed and goes on with the others
+            raise JobFailed(str(e)) from None
         sys.exit(2)
 
 

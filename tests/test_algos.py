@@ -8,6 +8,8 @@ import pytest
 import torch
 
 from dynarm.algos import DDPG, SAC, DDPGConfig, ReplayBuffer, SACConfig, make_algo
+from dynarm.algos.nets import EnsembleMLP
+from dynarm.algos.sac import squashed_gaussian
 
 torch.set_num_threads(1)  # small nets: one thread is about as fast and keeps timings steady
 
@@ -153,7 +155,7 @@ def test_sac_deterministic_act_is_tanh_mean():
     state = algo.generator.get_state()
     a = algo.act(obs, deterministic=True)
     with torch.no_grad():
-        assert torch.equal(a, torch.tanh(algo.actor(obs)[0]))
+        assert torch.equal(a, torch.tanh(algo.actor(obs)[0, :, :ACT_DIM]))  # the actor's first head: the mean
     assert torch.equal(state, algo.generator.get_state())  # deterministic acting draws no noise
     s1, s2 = algo.act(obs), algo.act(obs)
     assert not torch.equal(s1, a) and not torch.equal(s1, s2)  # stochastic: fresh noise each call
@@ -164,7 +166,7 @@ def test_ddpg_deterministic_act_and_noise_scale():
     obs = 0.1 * torch.randn(4000, OBS_DIM)
     det = algo.act(obs, deterministic=True)
     with torch.no_grad():
-        assert torch.equal(det, algo.actor(obs))
+        assert torch.equal(det, torch.tanh(algo.actor(obs)[0]))
     noise = algo.act(obs) - det
     inside = det.abs() < 0.5  # far from the clip, the noise is the plain Gaussian
     assert noise[inside].std().item() == pytest.approx(0.1, rel=0.05)
@@ -181,7 +183,8 @@ def run_steps(algo, buf, g, n):
         obs = torch.randn(8, algo.obs_dim, generator=g)
         a = algo.act(obs)
         buf.add(obs, a, -a.pow(2).sum(-1), obs.roll(1, 0), torch.rand(8, generator=g) < 0.1)
-        metrics.append(algo.update(buf.sample(algo.cfg.batch_size, g)))
+        algo.update(buf.sample(algo.cfg.batch_size, g))
+        metrics.append(algo.metrics())
         actions.append(a)
     return torch.stack(actions), metrics
 
@@ -203,7 +206,10 @@ def test_same_seed_identical_different_seed_differs(name):
 def test_update_metric_names(name):
     algo = make_algo(name, OBS_DIM, ACT_DIM, {**SMALL, "policy_frequency": 2}, "cpu", 0)
     g = torch.Generator().manual_seed(0)
-    m0, m1 = algo.update(random_batch(32, g)), algo.update(random_batch(32, g))
+    algo.update(random_batch(32, g))
+    m0 = algo.metrics()
+    algo.update(random_batch(32, g))
+    m1 = algo.metrics()
     keys = {"critic_loss", "actor_loss", "alpha", "alpha_loss", "q_mean", "entropy"}
     assert m0.keys() == m1.keys() == keys and all(type(v) is float for v in m0.values())
     assert not math.isnan(m0["actor_loss"]) and math.isnan(m1["actor_loss"])  # actor only every 2nd update
@@ -238,7 +244,7 @@ def test_save_load_resume_is_bit_identical(tmp_path, name):
     assert torch.equal(act_a, act_b)
     assert all(metrics_equal(x, y) for x, y in zip(met_a, met_b))
     sd_a, sd_b = algo.state_dict(), algo2.state_dict()
-    nets = ["actor", "qf1", "qf2", "qf1_target", "qf2_target"] if name == "sac" else ["actor", "qf", "actor_target", "qf_target"]
+    nets = ["actor", "q", "q_target"] if name == "sac" else ["actor", "q", "actor_target", "q_target"]
     for k in nets:
         assert params_equal(getattr(algo, k), getattr(algo2, k)), k
     assert torch.equal(sd_a["generator"], sd_b["generator"]) and sd_a["num_updates"] == sd_b["num_updates"] == 25
@@ -249,12 +255,14 @@ def test_save_load_resume_is_bit_identical(tmp_path, name):
 # ----------------------------------------------------------------------------- bootstrapping
 
 
-def constant_q(net: torch.nn.Module, value: float) -> None:
-    """Make a Q network output `value` for every input (zero weights, last bias = value)."""
+def constant_q(net: torch.nn.Module, *values: float) -> None:
+    """Make each member of a Q ensemble output its `value` for every input (zero weights,
+    last bias = value)."""
     with torch.no_grad():
         for p in net.parameters():
             p.zero_()
-        net.net[-1].bias.fill_(value)
+        for k, v in enumerate(values):
+            net.biases[-1][k].fill_(v)
 
 
 def tiny_batch():
@@ -270,9 +278,10 @@ def tiny_batch():
 
 def test_ddpg_critic_target_bootstraps_on_terminated_only():
     algo = make_algo("ddpg", 3, 1, {"hidden": (8,), "gamma": 0.9}, "cpu", 0)
-    constant_q(algo.qf, 2.0)  # Q(s, a) = 2
-    constant_q(algo.qf_target, 10.0)  # Q'(s', mu'(s')) = 10
-    m = algo.update(tiny_batch())
+    constant_q(algo.q, 2.0)  # Q(s, a) = 2
+    constant_q(algo.q_target, 10.0)  # Q'(s', mu'(s')) = 10
+    algo.update(tiny_batch())
+    m = algo.metrics()
     target = torch.tensor([1.0, 0.5 + 0.9 * 10.0])  # = [1.0, 9.5]
     expected = ((2.0 - target) ** 2).mean().item()  # (1 + 56.25) / 2
     assert m["critic_loss"] == pytest.approx(expected, rel=1e-6)
@@ -283,20 +292,20 @@ def test_ddpg_critic_target_bootstraps_on_terminated_only():
 
 def test_sac_critic_target_bootstraps_on_terminated_only():
     algo = make_algo("sac", 3, 1, {"hidden": (8,), "gamma": 0.9, "init_alpha": 0.5}, "cpu", 0)
-    for net in (algo.qf1, algo.qf2):
-        constant_q(net, 2.0)
-    constant_q(algo.qf1_target, 10.0)
-    constant_q(algo.qf2_target, 12.0)  # the min of the twins (10) must be used
+    constant_q(algo.q, 2.0, 2.0)
+    constant_q(algo.q_target, 10.0, 12.0)  # the min of the twins (10) must be used
     batch = tiny_batch()
-    # The soft target needs log pi(a'|s'): replay the agent's own noise stream.
+    # The soft target needs log pi(a'|s'): replay the agent's own noise stream (its first draw).
     g = torch.Generator()
     g.set_state(algo.generator.get_state())
     with torch.no_grad():
-        _, next_log_pi = algo.actor.sample(batch["next_obs"], g)
+        eps = torch.randn(2, 1, generator=g)
+        _, next_log_pi, _ = squashed_gaussian(algo.actor(batch["next_obs"])[0], eps)
     soft_v = 10.0 - 0.5 * next_log_pi[1].item()
     target = torch.tensor([1.0, 0.5 + 0.9 * soft_v])
     expected = 2 * ((2.0 - target) ** 2).mean().item()  # critic_loss = loss(Q1) + loss(Q2)
-    m = algo.update(batch)
+    algo.update(batch)
+    m = algo.metrics()
     assert m["critic_loss"] == pytest.approx(expected, rel=1e-5)
     assert m["alpha"] == pytest.approx(0.5) and m["q_mean"] == pytest.approx(2.0)
 
@@ -330,7 +339,8 @@ def test_learns_continuous_bandit(name, n_updates):
         env_step(lambda o: torch.rand(o.shape[0], 2, generator=g) * 2 - 1)
     for _ in range(n_updates):
         env_step(algo.act)
-        m = algo.update(buf.sample(algo.cfg.batch_size, g))
+        algo.update(buf.sample(algo.cfg.batch_size, g))
+    m = algo.metrics()
     assert all(math.isfinite(m[k]) for k in ("critic_loss", "actor_loss", "q_mean"))
 
     eval_obs = torch.randn(1000, 3, generator=g)
@@ -361,3 +371,77 @@ def test_cuda_smoke(name, tmp_path):
     assert algo.act(torch.zeros(2, OBS_DIM)).device.type == "cpu"  # returned on the obs' device
     torch.save(algo.state_dict(), tmp_path / "a.pt")
     algo.load_state_dict(torch.load(tmp_path / "a.pt", weights_only=True))
+
+
+# ----------------------------------------------------------------------------- hand-written gradients vs autograd
+
+
+@pytest.mark.parametrize("shared_input", [True, False])
+def test_ensemble_forward_and_backward_equal_autograd(shared_input):
+    g = torch.Generator().manual_seed(0)
+    net = EnsembleMLP(2, (7, 16, 16, 3))
+    net.reset_parameters(g)
+    x = torch.randn(9, 7, generator=g) if shared_input else torch.randn(2, 9, 7, generator=g)
+    x.requires_grad_(True)
+    out = net(x)
+    weight = torch.randn(out.shape, generator=g)
+    loss = (out * weight).sum()
+    grads = torch.autograd.grad(loss, [*net.parameters(), x])
+    out_cached, acts = net.forward_cached(x.detach(), "t")
+    assert torch.allclose(out_cached, out.detach(), atol=1e-6)
+    grad_x = net.backward(acts, weight, "t", input_grad=True)
+    for p, ref in zip(net.parameters(), grads[:-1]):
+        assert torch.allclose(p.grad, ref, atol=1e-5), p.shape
+    assert torch.allclose(grad_x, grads[-1], atol=1e-5)
+
+
+def _batch_for(algo, g):
+    b = random_batch(32, g, algo.obs_dim, algo.act_dim)
+    return b
+
+
+def test_sac_update_gradients_equal_autograd():
+    import copy
+
+    algo = make_algo("sac", OBS_DIM, ACT_DIM, SMALL, "cpu", 0)
+    before = copy.deepcopy(algo)
+    g = torch.Generator().manual_seed(1)
+    batch = _batch_for(algo, g)
+    noise = torch.Generator()
+    noise.set_state(algo.generator.get_state())
+    algo.update(batch)
+    eps_next, eps = torch.randn(32, ACT_DIM, generator=noise), torch.randn(32, ACT_DIM, generator=noise)
+    alpha = before.log_alpha.detach().exp()
+    obs, act, r, nxt, d = (batch[k] for k in ("obs", "action", "reward", "next_obs", "terminated"))
+    with torch.no_grad():
+        a2, lp2, _ = squashed_gaussian(before.actor(nxt)[0], eps_next)
+        y = r + (1 - d) * 0.99 * (before.q_target(torch.cat([nxt, a2], -1))[..., 0].amin(0) - alpha * lp2)
+    critic_loss = (before.q(torch.cat([obs, act], -1))[..., 0] - y).pow(2).mean(1).sum()
+    for p, ref in zip(algo.q.parameters(), torch.autograd.grad(critic_loss, list(before.q.parameters()))):
+        assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4)
+    # the actor's loss uses the critics after their step (algo.q), as CleanRL's update does
+    pi, lp, _ = squashed_gaussian(before.actor(obs)[0], eps)
+    actor_loss = (alpha * lp - algo.q(torch.cat([obs, pi], -1))[..., 0].amin(0)).mean()
+    for p, ref in zip(algo.actor.parameters(), torch.autograd.grad(actor_loss, list(before.actor.parameters()))):
+        assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4)
+    alpha_loss = -(before.log_alpha.exp() * (lp.detach() + algo.target_entropy)).mean()
+    (ref,) = torch.autograd.grad(alpha_loss, [before.log_alpha])
+    assert torch.allclose(algo.log_alpha.grad, ref, atol=1e-6)
+
+
+def test_ddpg_update_gradients_equal_autograd():
+    import copy
+
+    algo = make_algo("ddpg", OBS_DIM, ACT_DIM, SMALL, "cpu", 0)
+    before = copy.deepcopy(algo)
+    batch = _batch_for(algo, torch.Generator().manual_seed(2))
+    algo.update(batch)
+    obs, act, r, nxt, d = (batch[k] for k in ("obs", "action", "reward", "next_obs", "terminated"))
+    with torch.no_grad():
+        y = r + (1 - d) * 0.99 * before.q_target(torch.cat([nxt, torch.tanh(before.actor_target(nxt)[0])], -1))[0, :, 0]
+    critic_loss = (before.q(torch.cat([obs, act], -1))[0, :, 0] - y).pow(2).mean()
+    for p, ref in zip(algo.q.parameters(), torch.autograd.grad(critic_loss, list(before.q.parameters()))):
+        assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4)
+    actor_loss = -algo.q(torch.cat([obs, torch.tanh(before.actor(obs)[0])], -1)).mean()
+    for p, ref in zip(algo.actor.parameters(), torch.autograd.grad(actor_loss, list(before.actor.parameters()))):
+        assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4)

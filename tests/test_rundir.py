@@ -20,7 +20,9 @@ from dynarm import rundir
 
 torch.set_num_threads(1)
 
-RUN_NAME = "DynArmEnv1-sac-improved-s0"
+# <task>-<algo>-<variant>-s<seed>-<sha256 of the other overrides, as Hydra's override_dirname lists them>
+RUN_NAME = "DynArmEnv1-sac-improved-s0-" + hashlib.sha256(
+    b"algo.batch_size=32,episodes=3,eval.trials=2,train.learning_starts=50").hexdigest()[:8]
 ARGS = ["task=DynArmEnv1", "episodes=3", "train.learning_starts=50", "algo.batch_size=32", "eval.trials=2",
         "progress=false"]
 ENV = dict(os.environ, PYTHONHASHSEED="0", OMP_NUM_THREADS="1")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
@@ -58,6 +60,12 @@ def train_steps(run: Path) -> list[dict]:
     return steps
 
 
+def run_name(base: str, other_overrides: str) -> str:
+    """A run directory's name: <task>-<algo>-<variant>-s<seed>, then 8 hex digits of the sha256 of
+    the command's other overrides as Hydra's override_dirname lists them (sorted, "," between)."""
+    return f"{base}-{hashlib.sha256(other_overrides.encode()).hexdigest()[:8]}"
+
+
 def one_run(out: Path) -> Path:
     runs = [p for p in out.iterdir() if p.is_dir()]
     assert len(runs) == 1, runs
@@ -72,7 +80,8 @@ def smoke(tmp_path_factory) -> Path:
 
 
 def test_smoke_run_writes_a_complete_dataset(smoke):
-    assert smoke.name == "DynArmEnv1-sac-improved-s3"
+    assert smoke.name == run_name("DynArmEnv1-sac-improved-s3", "algo.batch_size=64,episodes=7,eval.trials=3,"
+                                  "train.checkpoint_every=3,train.learning_starts=100,train.metrics_every=1")
     files = sorted((smoke / "mcap").glob("train-*.mcap"))
     assert len(files) >= 3  # rotated at the checkpoints (episodes 3, 6, 7)
     topics: dict[str, list[dict]] = {}
@@ -183,7 +192,7 @@ def test_kill_then_resume_reproduces_the_uninterrupted_run(tmp_path):
 
     cmd = [sys.executable, "-m", "dynarm.train", f"out_dir={cut_out}", *SHORT, *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV)
-    ckpt = cut_out / "DynArmEnv1-sac-improved-s1" / "checkpoints" / "latest.pt"
+    ckpt = cut_out / ref.name / "checkpoints" / "latest.pt"  # the same command: the same run name
     deadline = time.time() + 300
     while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.02)
@@ -216,7 +225,7 @@ def test_kill_then_resume_reproduces_the_uninterrupted_run(tmp_path):
     assert eps(cut) == eps(ref)
     a = torch.load(ref / "checkpoints" / "final_agent.pt", weights_only=True)
     b = torch.load(cut / "checkpoints" / "final_agent.pt", weights_only=True)
-    for k in ("actor", "qf1", "qf2"):
+    for k in ("actor", "q", "q_target"):
         for name, t in a[k].items():
             assert torch.equal(t, b[k][name]), f"{k}.{name}"
 
@@ -224,7 +233,12 @@ def test_kill_then_resume_reproduces_the_uninterrupted_run(tmp_path):
 def test_resume_refuses_another_config_and_a_foreign_checkpoint(tmp_path):
     train(tmp_path, "episodes=3", "seed=0", "eval.at_end=false")
     run = one_run(tmp_path)
+    # another override is another run (directory) ...
     p = train(tmp_path, "episodes=3", "seed=0", "eval.at_end=false", "algo.gamma=0.9", "resume=true", check=False)
+    assert p.returncode == 2 and "holds no run" in p.stderr
+    # ... and pointed at this run explicitly, it is refused for its config
+    p = train(tmp_path, "episodes=3", "seed=0", "eval.at_end=false", "algo.gamma=0.9", f"run_dir={run}", "resume=true",
+              check=False)
     assert p.returncode != 0 and "another config" in p.stderr and "gamma" in p.stderr
     # a checkpoint from a different run (seed 5) dropped into this one
     other = tmp_path / "other"
@@ -242,21 +256,42 @@ def test_resume_refuses_another_config_and_a_foreign_checkpoint(tmp_path):
 
 
 def test_multirun_makes_one_run_per_combination(tmp_path):
-    cmd = [sys.executable, "-m", "dynarm.train", "-m", f"out_dir={tmp_path}", *SHORT, "episodes=2", "eval.at_end=false",
+    out, cwd = tmp_path / "runs", tmp_path / "cwd"
+    cwd.mkdir()
+    cmd = [sys.executable, "-m", "dynarm.train", "-m", f"out_dir={out}", *SHORT, "episodes=2", "eval.at_end=false",
            "seed=0,1", "variant=improved,traditional"]
-    p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
+    p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600, cwd=cwd)
     assert p.returncode == 0, p.stderr[-2000:]
-    assert sorted(d.name for d in tmp_path.iterdir()) == [
-        "DynArmEnv1-sac-improved-s0", "DynArmEnv1-sac-improved-s1",
-        "DynArmEnv1-sac-traditional-s0", "DynArmEnv1-sac-traditional-s1"]
-    for d in tmp_path.iterdir():
+    rest = ("algo.batch_size=64,episodes=2,eval.at_end=False,eval.trials=3,train.checkpoint_every=3,"
+            "train.learning_starts=100,train.metrics_every=1")
+    runs = sorted(d for d in out.iterdir() if d.name != "sweeps")
+    assert [d.name for d in runs] == [run_name(f"DynArmEnv1-sac-{v}-s{s}", rest) for v in ("improved", "traditional")
+                                      for s in (0, 1)]
+    for d in runs:
         assert (d / "config.yaml").is_file() and any((d / "mcap").glob("train-*.mcap"))
+    assert len(list((out / "sweeps").glob("*/multirun.yaml"))) == 1  # Hydra's record of the sweep, beside the runs
+    assert not any(cwd.iterdir())  # nothing in the working directory
+
+
+def test_sweep_runs_differ_by_any_override_and_a_failing_job_spares_the_others(tmp_path):
+    """-m over a non-seed key: one run directory per value; a job with a bad value fails with
+    its one-line error, the others finish, and the sweep exits non-zero."""
+    cmd = [sys.executable, "-m", "dynarm.train", "-m", f"out_dir={tmp_path}", *SHORT, "episodes=2", "eval.at_end=false",
+           "train.updates_per_step=0.5,1", "task.reward.delta=-1,0.1"]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
+    assert p.returncode != 0
+    assert p.stderr.count("error: task parameter reward.delta=-1.0 out of range") == 2
+    runs = [d for d in tmp_path.iterdir() if d.name != "sweeps"]
+    configs = [yaml.safe_load((d / "config.yaml").read_text()) for d in runs]
+    assert len(runs) == 2 and all(c["task"]["reward"]["delta"] == 0.1 for c in configs)
+    assert sorted(c["train"]["updates_per_step"] for c in configs) == [0.5, 1.0]
+    assert all((d / "checkpoints" / "final_agent.pt").is_file() for d in runs)
 
 
 def test_ddpg_trains_and_evaluates(tmp_path):
     train(tmp_path, "algo=ddpg", "episodes=4", "eval.trials=2")
     run = one_run(tmp_path)
-    assert run.name == "DynArmEnv1-ddpg-improved-s0"
+    assert run.name.startswith("DynArmEnv1-ddpg-improved-s0-")
     metrics = sum((read_mcap(p).get("/train/metrics", []) for p in sorted((run / "mcap").glob("train-*.mcap"))), [])
     updated = [m for m in metrics if m["critic_loss"] is not None]
     assert updated and all(m["alpha"] is None for m in updated)  # DDPG has no temperature: null, not a number
@@ -364,6 +399,6 @@ def test_same_seed_same_run(smoke, tmp_path):
     assert json.loads((smoke / "eval" / "results.json").read_text()) == json.loads((again / "eval" / "results.json").read_text())
     wa = torch.load(smoke / "checkpoints" / "final_agent.pt", weights_only=True)
     wb = torch.load(again / "checkpoints" / "final_agent.pt", weights_only=True)
-    for k in ("actor", "qf1", "qf2", "qf1_target", "qf2_target"):
+    for k in ("actor", "q", "q_target"):
         for name, t in wa[k].items():
             assert torch.equal(t, wb[k][name]), f"{k}.{name}"

@@ -1,5 +1,5 @@
 """What SAC and DDPG share around their update rules: the hyper-parameter check, seeded
-construction, acting, the metrics dict and state dicts.
+construction, the optimizer, acting, metrics and state dicts.
 
 Determinism: network weights are drawn on the CPU from a generator seeded with ``seed``
 (the caller's global RNG is left untouched) and then moved, so they are the same on any
@@ -51,9 +51,13 @@ def normalise_config(cfg, floats: tuple[str, ...], ints: tuple[str, ...]) -> Non
         raise ValueError(f"{name}: batch_size and policy_frequency must be positive")
 
 
-def metrics(**values: float) -> dict[str, float]:
-    """The ALGO_METRICS dict of one update; NaN for the terms it did not compute."""
-    return {k: values.get(k, math.nan) for k in ALGO_METRICS}
+def adam(params, lr: float, device: torch.device) -> torch.optim.Adam:
+    """Adam, fused into one kernel where this PyTorch supports it for ``device``, else foreach."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, ValueError, TypeError):
+        return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
 def frozen_copy(net: nn.Module) -> nn.Module:
@@ -77,6 +81,26 @@ class Agent:
         self.seed = int(seed)
         self.generator = torch.Generator(device=self.device).manual_seed(self.seed + 1)
         self.num_updates = 0
+        # Metric sums and counts since the last metrics() read, kept on the device: an
+        # update never waits for the device to report a number.
+        self._metric_sum = torch.zeros(len(ALGO_METRICS), dtype=torch.float64, device=self.device)
+        self._metric_count = [0] * len(ALGO_METRICS)
+
+    def record_metrics(self, **values: torch.Tensor) -> None:
+        """Add this update's value of each named metric (0-dim tensors) to the period's sums."""
+        for k, v in values.items():
+            i = ALGO_METRICS.index(k)
+            self._metric_sum[i] += v.detach()
+            self._metric_count[i] += 1
+
+    def metrics(self) -> dict[str, float]:
+        """Mean of each metric over the updates since the last call (NaN for a metric no update
+        computed, e.g. an algorithm's terms it lacks); starts a new period."""
+        sums = self._metric_sum.tolist()  # the one read from the device per period
+        out = {k: (s / n if n else math.nan) for k, s, n in zip(ALGO_METRICS, sums, self._metric_count)}
+        self._metric_sum.zero_()
+        self._metric_count = [0] * len(ALGO_METRICS)
+        return out
 
     def build(self, make_nets: Callable[[], list[nn.Module]]) -> list[nn.Module]:
         """The nets ``make_nets`` builds, initialised in order from the seeded CPU generator, on the device."""

@@ -1,7 +1,9 @@
 """Uniform replay buffer for off-policy agents (SAC, DDPG).
 
-Transitions live in preallocated tensors on ``device`` (a ring: when full, the oldest
-entries are overwritten). ``add`` takes batches, one row per parallel environment.
+Transitions live in one preallocated (capacity, fields) tensor on ``device`` (a ring: when
+full, the oldest entries are overwritten); ``obs``, ``action``, ``reward``, ``next_obs`` and
+``terminated`` are column views of it, so a sample is one row gather, not one per field.
+``add`` takes batches, one row per parallel environment.
 
 Only ``terminated`` is stored as the "done" flag: a time-limit truncation is not a
 terminal state, so the critic must still bootstrap from ``next_obs`` there. The trainer
@@ -25,16 +27,23 @@ class ReplayBuffer:
         self.obs_dim = int(obs_dim)
         self.act_dim = int(act_dim)
         self.device = torch.device(device)
-        f32 = dict(dtype=torch.float32, device=self.device)
-        self.obs = torch.zeros(self.capacity, self.obs_dim, **f32)
-        self.action = torch.zeros(self.capacity, self.act_dim, **f32)
-        self.reward = torch.zeros(self.capacity, **f32)
-        self.next_obs = torch.zeros(self.capacity, self.obs_dim, **f32)
-        self.terminated = torch.zeros(self.capacity, **f32)  # float: used as (1 - terminated)
+        self._widths = (self.obs_dim, self.act_dim, 1, self.obs_dim, 1)  # in _FIELDS order
+        self.data = torch.zeros(self.capacity, sum(self._widths), dtype=torch.float32, device=self.device)
         self.ptr = 0  # next slot to write
         self.size = 0  # number of valid rows
 
-    _FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
+    _FIELDS = ("obs", "action", "reward", "next_obs", "terminated")  # terminated as float: used as (1 - terminated)
+
+    def _split(self, rows: torch.Tensor) -> dict[str, torch.Tensor]:
+        cols = dict(zip(self._FIELDS, rows.split(self._widths, dim=-1)))
+        cols["reward"], cols["terminated"] = cols["reward"].squeeze(-1), cols["terminated"].squeeze(-1)
+        return cols
+
+    obs = property(lambda self: self._split(self.data)["obs"])
+    action = property(lambda self: self._split(self.data)["action"])
+    reward = property(lambda self: self._split(self.data)["reward"])
+    next_obs = property(lambda self: self._split(self.data)["next_obs"])
+    terminated = property(lambda self: self._split(self.data)["terminated"])
 
     def __len__(self) -> int:
         return self.size
@@ -58,8 +67,8 @@ class ReplayBuffer:
             self.ptr = (self.ptr + n - self.capacity) % self.capacity
             n = self.capacity
         idx = (self.ptr + torch.arange(n, device=self.device)) % self.capacity
-        for k, c in cols.items():
-            getattr(self, k)[idx] = c.to(device=self.device, dtype=torch.float32)
+        rows = torch.cat([cols[k].reshape(n, -1).to(device=self.device, dtype=torch.float32) for k in self._FIELDS], 1)
+        self.data[idx] = rows
         self.ptr = (self.ptr + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
@@ -68,13 +77,12 @@ class ReplayBuffer:
         if self.size == 0:
             raise RuntimeError("ReplayBuffer.sample called on an empty buffer")
         idx = torch.randint(0, self.size, (batch_size,), generator=generator, device=generator.device)
-        idx = idx.to(self.device)
-        return {k: getattr(self, k)[idx] for k in self._FIELDS}
+        return self._split(self.data.index_select(0, idx.to(self.device)))
 
     def state_dict(self) -> dict:
         # Rows [0, size) are exactly the valid ones (the ring fills from 0), so storing them
         # plus `ptr` restores the buffer exactly, full or not.
-        sd = {k: getattr(self, k)[: self.size].cpu().clone() for k in self._FIELDS}
+        sd = {k: v.cpu().clone() for k, v in self._split(self.data[: self.size]).items()}
         sd.update(capacity=self.capacity, obs_dim=self.obs_dim, act_dim=self.act_dim, ptr=self.ptr, size=self.size)
         return sd
 
@@ -83,8 +91,8 @@ class ReplayBuffer:
             if int(sd[key]) != getattr(self, key):
                 raise ValueError(f"ReplayBuffer.load_state_dict: {key} is {sd[key]} in the checkpoint, {getattr(self, key)} here")
         size, ptr = int(sd["size"]), int(sd["ptr"])
-        for k in self._FIELDS:
-            buf = getattr(self, k)
-            buf.zero_()
-            buf[:size] = sd[k].to(device=self.device, dtype=torch.float32)
+        self.data.zero_()
+        if size:
+            self.data[:size] = torch.cat([sd[k].reshape(size, -1).to(device=self.device, dtype=torch.float32)
+                                          for k in self._FIELDS], 1)
         self.size, self.ptr = size, ptr

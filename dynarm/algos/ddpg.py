@@ -16,8 +16,9 @@ defaults, but Adam 3e-4 for both nets), all fields of `DDPGConfig`:
 Actor: deterministic, tanh output in [-1, 1]. One critic Q(s, a), with target copies of
 actor and critic. No target-policy smoothing or twin critics (that would be TD3).
 
-Seeding, acting, the metrics dict and the state dict are shared with SAC (`base.py`); the
-exploration noise comes from the agent's own generator.
+The update is CleanRL's, in the same order, with the gradients written out as in SAC
+(``nets.EnsembleMLP``, one member each). Seeding, acting, metrics and state dicts are
+shared with SAC (`base.py`); the exploration noise comes from the agent's own generator.
 """
 
 from __future__ import annotations
@@ -25,11 +26,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-import torch.nn as nn
-import torch.nn.functional as F
 
-from .base import Agent, frozen_copy, metrics, normalise_config
-from .nets import QNetwork, mlp
+from .base import Agent, adam, frozen_copy, normalise_config
+from .nets import EnsembleMLP
 
 
 @dataclass
@@ -50,63 +49,58 @@ class DDPGConfig:
             raise ValueError(f"DDPGConfig: exploration_noise must be >= 0, got {self.exploration_noise}")
 
 
-class Actor(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
-        super().__init__()
-        self.net = mlp(obs_dim, hidden, act_dim)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.net(obs))
-
-
 class DDPG(Agent):
     name = "ddpg"
-    NETS = ("actor", "qf", "actor_target", "qf_target")
+    NETS = ("actor", "q", "actor_target", "q_target")
     OPTIMIZERS = ("actor_opt", "q_opt")
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, device, seed: int):
         super().__init__(obs_dim, act_dim, cfg, device, seed)
-        self.actor, self.qf = self.build(lambda: [Actor(obs_dim, act_dim, cfg.hidden), QNetwork(obs_dim, act_dim, cfg.hidden)])
-        self.actor_target, self.qf_target = frozen_copy(self.actor), frozen_copy(self.qf)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.q_opt = torch.optim.Adam(self.qf.parameters(), lr=cfg.critic_lr)
+        self.actor, self.q = self.build(lambda: [EnsembleMLP(1, (obs_dim, *cfg.hidden, act_dim)),
+                                                 EnsembleMLP(1, (obs_dim + act_dim, *cfg.hidden, 1))])
+        self.actor_target, self.q_target = frozen_copy(self.actor), frozen_copy(self.q)
+        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, self.device)
+        self.q_opt = adam(self.q.parameters(), cfg.critic_lr, self.device)
 
     def policy(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
-        action = self.actor(obs)
+        action = torch.tanh(self.actor(obs)[0])
         if not deterministic:
             noise = torch.randn(action.shape, generator=self.generator, device=self.device, dtype=action.dtype)
             action = (action + self.cfg.exploration_noise * noise).clamp(-1.0, 1.0)
         return action
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+    @torch.no_grad()
+    def update(self, batch: dict[str, torch.Tensor]) -> None:
         """One critic step (and, every policy_frequency-th call, one actor step and a target
-        update). Metrics that do not apply this step are NaN."""
-        cfg = self.cfg
+        update). Metrics accumulate (see ``metrics``)."""
+        cfg, A = self.cfg, self.act_dim
         obs, action, next_obs = batch["obs"], batch["action"], batch["next_obs"]
         reward, terminated = batch["reward"], batch["terminated"].float()
+        B = obs.shape[0]
 
         # --- critic: Bellman target from the target nets, bootstrapped unless truly terminal
-        with torch.no_grad():
-            q_next = self.qf_target(next_obs, self.actor_target(next_obs))
-            target = reward + (1.0 - terminated) * cfg.gamma * q_next
-        q = self.qf(obs, action)
-        critic_loss = F.mse_loss(q, target)
-        self.q_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
+        next_action = torch.tanh(self.actor_target.forward_cached(next_obs, "next")[0][0])
+        q_next = self.q_target.forward_cached(torch.cat([next_obs, next_action], -1), "next")[0][0, :, 0]
+        target = reward + (1.0 - terminated) * cfg.gamma * q_next
+        q, q_acts = self.q.forward_cached(torch.cat([obs, action], -1), "data")
+        td = q[0, :, 0] - target
+        critic_loss = td.pow(2).mean()
+        self.q.backward(q_acts, (2.0 / B * td)[None, :, None], "data")  # dL/dQ = 2 (Q - y) / B
         self.q_opt.step()
+        self.record_metrics(critic_loss=critic_loss, q_mean=q.mean())
 
-        actor_loss = torch.tensor(float("nan"), device=self.device)
         # --- actor: ascend Q(s, mu(s)); targets follow right after (CleanRL / TD3 order)
         if self.num_updates % cfg.policy_frequency == 0:
-            actor_loss = -self.qf(obs, self.actor(obs)).mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_opt.step()  # (the critic's stray grads from this are zeroed before its next step)
-            with torch.no_grad():
-                for net, tgt in ((self.actor, self.actor_target), (self.qf, self.qf_target)):
-                    for p, tp in zip(net.parameters(), tgt.parameters()):
-                        tp.lerp_(p, cfg.tau)  # tp <- tp + tau * (p - tp)
+            z, actor_acts = self.actor.forward_cached(obs, "pi")
+            pi = torch.tanh(z[0])
+            q_pi, pi_acts = self.q.forward_cached(torch.cat([obs, pi], -1), "pi")
+            actor_loss = -q_pi.mean()
+            # dL/dQ = -1/B; the critic's weights get no gradient here; pi = tanh(z): dpi/dz = 1 - pi^2
+            g_pi = self.q.backward(pi_acts, torch.full_like(q_pi, -1.0 / B), "pi", param_grads=False,
+                                   input_grad=True)[:, -A:]
+            self.actor.backward(actor_acts, (g_pi * (1 - pi.pow(2)))[None], "pi")
+            self.actor_opt.step()
+            self.record_metrics(actor_loss=actor_loss)
+            for net, target_net in ((self.actor, self.actor_target), (self.q, self.q_target)):
+                torch._foreach_lerp_(list(target_net.parameters()), list(net.parameters()), cfg.tau)
         self.num_updates += 1
-
-        critic_v, actor_v, q_v = torch.stack([critic_loss.detach(), actor_loss.detach(), q.detach().mean()]).tolist()
-        return metrics(critic_loss=critic_v, actor_loss=actor_v, q_mean=q_v)

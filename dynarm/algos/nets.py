@@ -1,4 +1,19 @@
-"""Networks SAC and DDPG share: a ReLU MLP, the critic Q(s, a), seeded initialisation."""
+"""The networks SAC and DDPG use: `EnsembleMLP`, n ReLU MLPs of one shape evaluated in one
+batched pass, with a hand-written backward; and their seeded initialisation.
+
+Why by hand: on the CPU an update of SAC's networks is sixteen 256-wide matrix products
+plus many small element-wise ops, and autograd's bookkeeping, fresh allocations and the
+critics' weight gradients in the actor step (never used) cost about as much again
+(``python -m dynarm.bench updates`` prints the ratio to a plain autograd loop). Stacking
+the members' weights runs both critics in one ``baddbmm``; activations and gradients live
+in reused buffers; the backward computes only the gradients asked for.
+``tests/test_algos.py`` checks forward and backward against autograd.
+
+Weights are ``(n, in, out)`` and biases ``(n, 1, out)``: member ``k``'s layer ``i`` is the
+``nn.Linear`` with weight ``weights[i][k].T``, initialised as one (PyTorch's default init,
+drawn from a given generator; ``head_split`` initialises the last layer as separate
+``nn.Linear`` heads of those widths, in order).
+"""
 
 from __future__ import annotations
 
@@ -6,32 +21,104 @@ import math
 
 import torch
 import torch.nn as nn
+from torch.ops import aten
 
 
-def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
-    layers, d = [], in_dim
-    for h in hidden:
-        layers += [nn.Linear(d, h), nn.ReLU()]
-        d = h
-    layers.append(nn.Linear(d, out_dim))
-    return nn.Sequential(*layers)
+class EnsembleMLP(nn.Module):
+    def __init__(self, n: int, sizes, head_split: tuple[int, ...] | None = None):
+        super().__init__()
+        sizes = tuple(int(s) for s in sizes)
+        self.n, self.sizes = int(n), sizes
+        self.head_split = head_split or (sizes[-1],)
+        if sum(self.head_split) != sizes[-1]:
+            raise ValueError(f"head_split {head_split} does not add up to the output width {sizes[-1]}")
+        self.weights = nn.ParameterList(nn.Parameter(torch.empty(n, i, o)) for i, o in zip(sizes[:-1], sizes[1:]))
+        self.biases = nn.ParameterList(nn.Parameter(torch.empty(n, 1, o)) for o in sizes[1:])
+        self._work: dict = {}  # reused activation / gradient buffers, by name
+
+    @torch.no_grad()
+    def reset_parameters(self, generator: torch.Generator | None = None) -> None:
+        """nn.Linear's default init, member by member and layer by layer, from ``generator``."""
+        last = len(self.weights) - 1
+        for k in range(self.n):
+            for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+                fan_in, width = w.shape[1], w.shape[2]
+                start = 0
+                for rows in self.head_split if i == last else (width,):
+                    lin = torch.empty(rows, fan_in)  # drawn as nn.Linear stores it, (out, in)
+                    nn.init.kaiming_uniform_(lin, a=math.sqrt(5), generator=generator)
+                    bias = torch.empty(rows)
+                    nn.init.uniform_(bias, -1.0 / math.sqrt(fan_in), 1.0 / math.sqrt(fan_in), generator=generator)
+                    w[k, :, start:start + rows] = lin.T.to(w)
+                    b[k, 0, start:start + rows] = bias.to(b)
+                    start += rows
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, in) shared by all members, or (n, B, in) -> (n, B, out). Differentiable."""
+        h = x.expand(self.n, *x.shape) if x.dim() == 2 else x
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            h = torch.baddbmm(b, h, w)
+            if i < len(self.weights) - 1:
+                h = torch.relu(h)
+        return h
+
+    def _buffer(self, key, shape, like: torch.Tensor) -> torch.Tensor:
+        buf = self._work.get(key)
+        if buf is None or buf.shape != shape or buf.device != like.device or buf.dtype != like.dtype:
+            buf = self._work[key] = torch.empty(shape, dtype=like.dtype, device=like.device)
+        return buf
+
+    @torch.no_grad()
+    def forward_cached(self, x: torch.Tensor, key: str, params: tuple | None = None):
+        """Forward without autograd, keeping what :meth:`backward` needs: ``(out, acts)``,
+        ``acts[i]`` = layer ``i``'s input. Buffers are named by ``key`` and overwritten by
+        the next call with that key. ``params``: other ``(weights, biases)`` of the same
+        shapes (a target network's)."""
+        weights, biases = params if params is not None else (self.weights, self.biases)
+        acts, h = [x], (x.expand(self.n, *x.shape) if x.dim() == 2 else x)
+        last = len(weights) - 1
+        for i, (w, b) in enumerate(zip(weights, biases)):
+            h = torch.baddbmm(b, h, w, out=self._buffer((key, i), (self.n, h.shape[1], w.shape[2]), h))
+            if i < last:
+                h.relu_()
+                acts.append(h)
+        return h, acts
+
+    @torch.no_grad()
+    def backward(self, acts: list[torch.Tensor], grad_out: torch.Tensor, key: str, *,
+                 param_grads: bool = True, input_grad: bool = False) -> torch.Tensor | None:
+        """Back-propagate ``grad_out`` = dL/d(out) (n, B, out) of :meth:`forward_cached`.
+
+        ``param_grads``: write dL/dW and dL/db into the parameters' ``.grad`` (overwriting).
+        Returns dL/dx when ``input_grad`` (summed over members when x was shared), else None.
+        """
+        g = grad_out
+        for i in reversed(range(len(self.weights))):
+            a = acts[i]
+            if param_grads:
+                w, b = self.weights[i], self.biases[i]
+                if w.grad is None:
+                    w.grad, b.grad = torch.empty_like(w), torch.empty_like(b)
+                a3 = a.expand(self.n, *a.shape) if a.dim() == 2 else a
+                torch.bmm(a3.transpose(1, 2), g, out=w.grad)
+                torch.sum(g, 1, keepdim=True, out=b.grad)
+            if i > 0:
+                gh = self._buffer((key, "grad", i), (self.n, g.shape[1], self.weights[i].shape[1]), g)
+                torch.bmm(g, self.weights[i].transpose(1, 2), out=gh)
+                g = aten.threshold_backward.grad_input(gh, a, 0, grad_input=gh)  # ReLU': 0 where the activation is 0
+            elif input_grad:
+                grad_in = torch.bmm(g, self.weights[0].transpose(1, 2))
+                return grad_in.sum(0) if a.dim() == 2 else grad_in
+        return None
 
 
 def init_from_generator(module: nn.Module, g: torch.Generator) -> None:
-    """PyTorch's default nn.Linear init, but drawn from `g` instead of the global RNG."""
+    """PyTorch's default init of every EnsembleMLP and nn.Linear in ``module``, drawn from
+    ``g`` instead of the global RNG."""
     for m in module.modules():
-        if isinstance(m, nn.Linear):
+        if isinstance(m, EnsembleMLP):
+            m.reset_parameters(g)
+        elif isinstance(m, nn.Linear):
             nn.init.kaiming_uniform_(m.weight, a=math.sqrt(5), generator=g)
             bound = 1.0 / math.sqrt(m.in_features)
             nn.init.uniform_(m.bias, -bound, bound, generator=g)
-
-
-class QNetwork(nn.Module):
-    """Q(s, a): an MLP on the concatenated observation and action, one number out."""
-
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
-        super().__init__()
-        self.net = mlp(obs_dim + act_dim, hidden, 1)
-
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, action], dim=-1)).squeeze(-1)

@@ -19,7 +19,10 @@ Stable-Baselines3 defaults), all fields of `SACConfig`:
 Policy: tanh-squashed diagonal Gaussian, log_std clamped to [-5, 2]; actions in [-1, 1]
 (the environment scales them). Deterministic action = tanh(mean).
 
-Seeding, acting, the metrics dict and the state dict are shared with DDPG (`base.py`).
+The update is CleanRL's, in the same order (critics, then actor and alpha against the
+updated critics, then the targets), with the gradients written out (``nets.EnsembleMLP``:
+both critics in one batched pass, the actor's two heads in one layer): each loss's
+gradient is stated beside it. Seeding, acting, metrics and state dicts: ``base.py``.
 """
 
 from __future__ import annotations
@@ -28,13 +31,13 @@ import math
 from dataclasses import dataclass
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
 
-from .base import Agent, frozen_copy, metrics, normalise_config
-from .nets import QNetwork, mlp
+from .base import Agent, adam, frozen_copy, normalise_config
+from .nets import EnsembleMLP
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
 
 @dataclass
@@ -61,108 +64,103 @@ class SACConfig:
             raise ValueError(f"SACConfig: init_alpha must be positive, got {self.init_alpha}")
 
 
-class Actor(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
-        super().__init__()
-        self.trunk = mlp(obs_dim, hidden[:-1], hidden[-1])
-        self.mean = nn.Linear(hidden[-1], act_dim)
-        self.log_std = nn.Linear(hidden[-1], act_dim)
-
-    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = F.relu(self.trunk(obs))
-        return self.mean(h), self.log_std(h).clamp(LOG_STD_MIN, LOG_STD_MAX)
-
-    def sample(self, obs: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-        """Reparameterised sample a = tanh(u), u ~ N(mean, std); returns (a, log pi(a|s))."""
-        mean, log_std = self(obs)
-        std = log_std.exp()
-        eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-        u = mean + std * eps
-        # Gaussian log-density of u, then the tanh change of variables:
-        # log(1 - tanh(u)^2) = 2 * (log 2 - u - softplus(-2u)), stable for large |u|.
-        log_prob = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-        log_prob = log_prob - (2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))).sum(-1)
-        return torch.tanh(u), log_prob
+def squashed_gaussian(z: torch.Tensor, eps: torch.Tensor):
+    """Actor output ``z`` = [mean, log_std] (B, 2A) and noise ``eps`` (B, A) ->
+    ``a = tanh(u)``, ``u = mean + std eps``, and log pi(a|s); plus what the gradient needs."""
+    mean, log_std_raw = z.chunk(2, dim=-1)
+    log_std = log_std_raw.clamp(LOG_STD_MIN, LOG_STD_MAX)
+    std = log_std.exp()
+    u = mean + std * eps
+    # Gaussian log-density of u, then the tanh change of variables:
+    # log(1 - tanh(u)^2) = 2 * (log 2 - u - softplus(-2u)), stable for large |u|.
+    log_pi = (-0.5 * eps.pow(2) - log_std - HALF_LOG_2PI).sum(-1)
+    log_pi = log_pi - (2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))).sum(-1)
+    in_range = (log_std_raw >= LOG_STD_MIN) & (log_std_raw <= LOG_STD_MAX)
+    return torch.tanh(u), log_pi, (std, in_range)
 
 
 class SAC(Agent):
     name = "sac"
-    NETS = ("actor", "qf1", "qf2", "qf1_target", "qf2_target")
+    NETS = ("actor", "q", "q_target")
     OPTIMIZERS = ("actor_opt", "q_opt")
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig, device, seed: int):
         super().__init__(obs_dim, act_dim, cfg, device, seed)
-        self.actor, self.qf1, self.qf2 = self.build(
-            lambda: [Actor(obs_dim, act_dim, cfg.hidden)] + [QNetwork(obs_dim, act_dim, cfg.hidden) for _ in range(2)])
-        self.qf1_target, self.qf2_target = frozen_copy(self.qf1), frozen_copy(self.qf2)
-
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.q_opt = torch.optim.Adam(list(self.qf1.parameters()) + list(self.qf2.parameters()), lr=cfg.critic_lr)
-
+        self.actor, self.q = self.build(lambda: [
+            EnsembleMLP(1, (obs_dim, *cfg.hidden, 2 * act_dim), head_split=(act_dim, act_dim)),  # [mean, log_std]
+            EnsembleMLP(2, (obs_dim + act_dim, *cfg.hidden, 1)),  # Q1, Q2
+        ])
+        self.q_target = frozen_copy(self.q)
+        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, self.device)
+        self.q_opt = adam(self.q.parameters(), cfg.critic_lr, self.device)
         # Temperature: optimise log(alpha) so alpha stays positive.
         self.target_entropy = float(-act_dim if cfg.target_entropy is None else cfg.target_entropy)
         self.log_alpha = torch.tensor(math.log(cfg.init_alpha), device=self.device, requires_grad=cfg.autotune)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr) if cfg.autotune else None
+        self.alpha_opt = adam([self.log_alpha], cfg.alpha_lr, self.device) if cfg.autotune else None
 
     @property
     def alpha(self) -> float:
         return float(self.log_alpha.exp())
 
     def policy(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
+        z = self.actor(obs)[0]
         if deterministic:
-            return torch.tanh(self.actor(obs)[0])
-        return self.actor.sample(obs, self.generator)[0]
+            return torch.tanh(z[:, : self.act_dim])
+        eps = torch.randn(z.shape[0], self.act_dim, generator=self.generator, device=self.device, dtype=z.dtype)
+        return squashed_gaussian(z, eps)[0]
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+    @torch.no_grad()
+    def update(self, batch: dict[str, torch.Tensor]) -> None:
         """One gradient step on the critics (and, every policy_frequency-th call, on the
-        actor and alpha). Metrics that do not apply this step are NaN."""
-        cfg = self.cfg
+        actor and alpha), then the target critics. Metrics accumulate (see ``metrics``)."""
+        cfg, A = self.cfg, self.act_dim
         obs, action, next_obs = batch["obs"], batch["action"], batch["next_obs"]
         reward, terminated = batch["reward"], batch["terminated"].float()
+        B = obs.shape[0]
         alpha = self.log_alpha.detach().exp()  # the alpha used in this step's losses
+        actor_step = self.num_updates % cfg.policy_frequency == 0
+        eps_next = torch.randn(B, A, generator=self.generator, device=self.device)
+        eps = torch.randn(B, A, generator=self.generator, device=self.device) if actor_step else None
+        # The actor does not change before its own step: one pass serves next_obs and obs.
+        z, actor_acts = self.actor.forward_cached(torch.cat([next_obs, obs]) if actor_step else next_obs, "pi")
+        next_action, next_log_pi, _ = squashed_gaussian(z[0, :B], eps_next)
 
         # --- critics: soft Bellman target, bootstrapped unless the episode truly ended
-        with torch.no_grad():
-            next_action, next_log_pi = self.actor.sample(next_obs, self.generator)
-            q_next = torch.min(self.qf1_target(next_obs, next_action), self.qf2_target(next_obs, next_action))
-            target = reward + (1.0 - terminated) * cfg.gamma * (q_next - alpha * next_log_pi)
-        q1, q2 = self.qf1(obs, action), self.qf2(obs, action)
-        critic_loss = F.mse_loss(q1, target) + F.mse_loss(q2, target)
-        self.q_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
+        q_next = self.q_target.forward_cached(torch.cat([next_obs, next_action], -1), "next")[0].squeeze(-1).amin(0)
+        target = reward + (1.0 - terminated) * cfg.gamma * (q_next - alpha * next_log_pi)
+        q, q_acts = self.q.forward_cached(torch.cat([obs, action], -1), "data")
+        td = q.squeeze(-1) - target  # (2, B)
+        critic_loss = td.pow(2).mean(1).sum()  # mse(Q1, y) + mse(Q2, y)
+        self.q.backward(q_acts, (2.0 / B * td).unsqueeze(-1), "data")  # dL/dQ_k = 2 (Q_k - y) / B
         self.q_opt.step()
+        self.record_metrics(critic_loss=critic_loss, alpha=alpha, q_mean=q.mean())
 
-        nan = torch.tensor(float("nan"), device=self.device)
-        actor_loss = alpha_loss = entropy = nan
         # --- actor and temperature (delayed if policy_frequency > 1)
-        if self.num_updates % cfg.policy_frequency == 0:
-            pi, log_pi = self.actor.sample(obs, self.generator)
-            q_pi = torch.min(self.qf1(obs, pi), self.qf2(obs, pi))
-            actor_loss = (alpha * log_pi - q_pi).mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_opt.step()  # (the critics' stray grads from this are zeroed before their next step)
-            entropy = -log_pi.detach().mean()
+        if actor_step:
+            pi, log_pi, (std, in_range) = squashed_gaussian(z[0, B:], eps)
+            q_pi, pi_acts = self.q.forward_cached(torch.cat([obs, pi], -1), "pi")
+            q_pi_min, k_min = q_pi.squeeze(-1).min(0)
+            actor_loss = (alpha * log_pi - q_pi_min).mean()
+            # dL/dQ_min = -1/B, through the smaller critic only; the critics' weights get no gradient here
+            g_q = torch.zeros_like(q_pi).scatter_(0, k_min[None, :, None], -1.0 / B)
+            g_pi = self.q.backward(pi_acts, g_q, "pi", param_grads=False, input_grad=True)[:, -A:]
+            # u = mean + std eps, pi = tanh(u): d log_pi/du = 2 tanh(u), d log_pi/d log_std = -1 (direct)
+            g_u = (alpha * 2.0 / B) * pi + g_pi * (1 - pi.pow(2))
+            g_log_std = torch.where(in_range, g_u * std * eps - alpha / B, 0.0)  # zero where clamped
+            self.actor.backward([actor_acts[0][B:]] + [h[:, B:] for h in actor_acts[1:]],
+                                torch.cat([g_u, g_log_std], -1)[None], "pi")
+            self.actor_opt.step()
+            entropy = -log_pi.mean()
+            self.record_metrics(actor_loss=actor_loss, entropy=entropy)
             if self.alpha_opt is not None:
-                alpha_loss = -(self.log_alpha.exp() * (log_pi.detach() + self.target_entropy)).mean()
-                self.alpha_opt.zero_grad(set_to_none=True)
-                alpha_loss.backward()
+                alpha_loss = -(alpha * (log_pi + self.target_entropy)).mean()
+                self.log_alpha.grad = alpha_loss.reshape(())  # dL/d log_alpha = the loss itself
                 self.alpha_opt.step()
+                self.record_metrics(alpha_loss=alpha_loss)
 
-        # --- target critics: Polyak averaging every update
-        with torch.no_grad():
-            for net, tgt in ((self.qf1, self.qf1_target), (self.qf2, self.qf2_target)):
-                for p, tp in zip(net.parameters(), tgt.parameters()):
-                    tp.lerp_(p, cfg.tau)  # tp <- tp + tau * (p - tp)
+        # --- target critics: Polyak averaging every update, tp <- tp + tau (p - tp)
+        torch._foreach_lerp_(list(self.q_target.parameters()), list(self.q.parameters()), cfg.tau)
         self.num_updates += 1
-
-        # One device sync for all metrics.
-        critic_v, actor_v, alpha_v, alpha_loss_v, q_v, entropy_v = torch.stack([
-            critic_loss.detach(), actor_loss.detach(), alpha, alpha_loss.detach(),
-            0.5 * (q1.detach().mean() + q2.detach().mean()), entropy,
-        ]).tolist()
-        return metrics(critic_loss=critic_v, actor_loss=actor_v, alpha=alpha_v, alpha_loss=alpha_loss_v,
-                       q_mean=q_v, entropy=entropy_v)
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "log_alpha": self.log_alpha.detach().clone(),

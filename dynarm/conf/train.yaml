@@ -14,10 +14,12 @@ num_envs: 1                   # >1 needs sim_backend=physx_cuda
 sim_backend: physx_cpu        # physx_cpu | physx_cuda
 device: auto                  # where networks live: auto (cuda with physx_cuda) | cpu | cuda
 torch_threads: 1              # CPU threads for torch; 1 is fastest for one env's small tensors
-out_dir: datasets             # runs go to <out_dir>/<task>-<algo>-<variant>-s<seed>
+out_dir: datasets             # runs go to <out_dir>/<task>-<algo>-<variant>-s<seed>[-<hash of the other overrides>]
 run_dir: null                 # or an explicit directory
 resume: false                 # true: continue the interrupted run in run_dir exactly
 progress: true                # progress bar
+compile: true                 # fuse the env's per-step math with torch.compile (eager if it cannot compile)
+record: true                  # false: write no MCAP (only for measuring what recording costs; nothing to analyse)
 
 train:
   buffer_size: 1000000
@@ -34,10 +36,15 @@ eval:
 
 hydra:
   run:
-    dir: .
+    dir: .                    # Hydra writes nothing for a single run (output_subdir: null) ...
   sweep:
-    dir: .
+    dir: ${out_dir}/sweeps/${now:%Y%m%d-%H%M%S}   # ... and a sweep's multirun.yaml goes here
     subdir: .
   output_subdir: null
   job:
     chdir: false
+    config:
+      override_dirname:       # run dirs: <task>-<algo>-<variant>-s<seed>[-<hash of every other override>]
+        kv_sep: "="
+        item_sep: ","
+        exclude_keys: [task, algo, variant, seed, resume, progress, torch_threads, out_dir, run_dir]
