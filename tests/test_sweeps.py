@@ -10,6 +10,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -49,21 +50,23 @@ def _free_port() -> int:
 
 
 @pytest.fixture
-def ray_cluster(tmp_path):
+def ray_cluster():
     """A one-node Ray cluster with token authentication, as Ray 2.61+ runs by default."""
     pytest.importorskip("ray")
     pytest.importorskip("hydra_plugins.hydra_ray_launcher")
     ray = shutil.which("ray") or str(Path(sys.executable).with_name("ray"))
     port = _free_port()
+    temp = tempfile.mkdtemp(prefix="ray")  # short: Ray's unix sockets live below it (107-byte limit)
     env = dict(ENV, RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(16), RAY_ADDRESS=f"127.0.0.1:{port}")
     start = subprocess.run([ray, "start", "--head", f"--port={port}", "--num-cpus=2", "--include-dashboard=false",
-                            "--disable-usage-stats", f"--temp-dir={tmp_path / 'ray'}"],
+                            "--disable-usage-stats", f"--temp-dir={temp}"],
                            capture_output=True, text=True, env=env, timeout=180)
     assert start.returncode == 0, start.stderr[-2000:]
     try:
         yield env
     finally:
         subprocess.run([ray, "stop", "--force"], capture_output=True, env=env, timeout=120)
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 def test_ray_launcher_runs_the_sweep_on_a_ray_cluster(tmp_path, ray_cluster):
