@@ -402,3 +402,28 @@ def test_same_seed_same_run(smoke, tmp_path):
     for k in ("actor", "q", "q_target"):
         for name, t in wa[k].items():
             assert torch.equal(t, wb[k][name]), f"{k}.{name}"
+
+
+def test_export_copies_the_small_results(smoke, tmp_path, capsys):
+    import polars as pl
+
+    from tools import export
+
+    assert export.main([str(smoke), "--out", str(tmp_path), "--commit", "abc1234"]) == 0
+    dest = tmp_path / smoke.name
+    assert (dest / "config.yaml").read_text() == (smoke / "config.yaml").read_text()
+    assert json.loads((dest / "eval" / "results.json").read_text()) == json.loads((smoke / "eval" / "results.json").read_text())
+    episodes = pl.read_csv(dest / "train_episodes.csv")
+    assert episodes["episode"].to_list() == list(range(7)) and set(export.EPISODE_COLUMNS) == set(episodes.columns)
+    policy = torch.load(dest / "policy.pt", weights_only=True)
+    agent = torch.load(smoke / "checkpoints" / "final_agent.pt", weights_only=True)
+    assert all(torch.equal(policy["actor"][k], v) for k, v in agent["actor"].items())
+    assert policy["observation"] == "paper" and policy["algo"]["name"] == "sac"
+    assert (dest / "commit.txt").read_text() == "abc1234\n"
+    # an existing export is refused, a run without a trained agent too
+    assert export.main([str(smoke), "--out", str(tmp_path), "--commit", "abc1234"]) == 2
+    unfinished = tmp_path / "unfinished"
+    unfinished.mkdir()
+    (unfinished / "config.yaml").write_text((smoke / "config.yaml").read_text())
+    assert export.main([str(unfinished), "--out", str(tmp_path / "x"), "--commit", "abc"]) == 2
+    assert "error:" in capsys.readouterr().err
