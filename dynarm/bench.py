@@ -325,6 +325,8 @@ def bench_train(task: str, episodes: int, threads: int, learning_starts: int) ->
             out[name] = train(resolve_config(cfg))
         full = compose("train", overrides=[f"task={task}"]).task.train_episodes
     on, off = out["record"], out["no_record"]
+    if on["updates"] == 0:
+        raise SystemExit(f"error: no updates in {on['env_steps']} env steps: use more --episodes or a smaller --learning-starts")
     per_step_on, per_step_off = on["seconds"] / on["env_steps"], off["seconds"] / off["env_steps"]
     # full run: env time per step + one update per step (updates_per_step = 1)
     per_step_full = 1 / on["env_steps_per_s"] + 1 / on["updates_per_s"]
@@ -350,7 +352,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--task", default="DynArmEnv2", choices=["DynArmEnv1", "DynArmEnv2"])
     t.add_argument("--episodes", type=int, default=200)
     t.add_argument("--threads", type=int, default=1, help="torch threads of the training process")
-    t.add_argument("--learning-starts", type=int, default=2000, help="env steps before the first update")
+    t.add_argument("--learning-starts", type=int, default=500, help="env steps before the first update")
     b = sub.add_parser("baselines", help="random and IK-only policies on the evaluation scenarios")
     b.add_argument("--trials", type=int, default=500)
     a = p.parse_args(argv)

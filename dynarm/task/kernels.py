@@ -1,4 +1,4 @@
-"""The per-step math of the env as three pure functions, fused by ``torch.compile``.
+"""The per-step math of the env as four pure functions, fused by ``torch.compile``.
 
 For one CPU env a control step's kinematics, distances and reward are a few hundred
 tensor ops on tensors of a few dozen numbers: dispatch, not arithmetic, is their cost.
