@@ -31,7 +31,7 @@ def tests(session: nox.Session) -> None:
 def analyze(session: nox.Session) -> None:
     """Tables and figures from recorded runs: `nox -s analyze -- datasets/<run> ...` (default: all of datasets/)."""
     _install(session)
-    session.run("python", "-m", "tools.analyze", *session.posargs)
+    session.run("python", "-m", "dynarm.tools.analyze", *session.posargs)
 
 
 @nox.session

@@ -14,7 +14,10 @@ from typing import Any
 
 import yaml
 
-TASKS_DIR = Path(__file__).resolve().parent.parent / "tasks"
+# The task configs: inside the installed package (a wheel), else the repository's tasks/
+# folder (a checkout or an editable install), where they are meant to be edited.
+_PACKAGED = Path(__file__).resolve().parent / "task_configs"
+TASKS_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parent.parent / "tasks"
 
 CHOICES = {
     "observation": ("paper", "extended"),

@@ -22,7 +22,7 @@ File format (the fields are those of ``dynarm.records``; ``docs/data.md`` lists 
 * Crash safety: :meth:`write_episode` writes the episode's steps and its summary and then
   closes the chunk (``Writer.flush()``) and flushes the file, so a ``kill -9`` loses only
   episodes not yet passed to it. Training metrics are batched until the next episode (or
-  :meth:`rotate` / :meth:`close`). A crashed file has no summary/footer; ``tools.load``
+  :meth:`rotate` / :meth:`close`). A crashed file has no summary/footer; ``dynarm.tools.load``
   recovers it with ``mcap.stream_reader.StreamReader``. No fsync: this protects against a
   killed process, not against losing power.
 * Non-finite floats (NaN, ±inf) are written as JSON ``null`` (JSON has no NaN).

@@ -14,7 +14,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from synthetic import EpisodeSpec, write_run
 
-from tools import replay
+from dynarm.tools import replay
 
 rr_chunk = pytest.importorskip("rerun.chunk")
 torch.set_num_threads(1)

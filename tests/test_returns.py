@@ -6,7 +6,7 @@ import pytest
 
 from dynarm.config import load_task_config
 from dynarm.variants import switches
-from tools.returns import episode_return, random_exploration
+from dynarm.tools.returns import episode_return, random_exploration
 
 
 def test_composed_returns_equal_hand_values():

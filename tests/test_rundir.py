@@ -165,7 +165,7 @@ def test_evaluate_checks_every_key_it_reads(good_run, tmp_path, capsys, edit, ma
 
 @pytest.mark.parametrize("case", BREAKS)
 def test_replay_refuses_a_broken_run(good_run, tmp_path, case, capsys):
-    from tools import replay
+    from dynarm.tools import replay
 
     run = broken_copy(good_run, tmp_path, BREAKS[case])
     before = snapshot(run)
@@ -175,7 +175,7 @@ def test_replay_refuses_a_broken_run(good_run, tmp_path, case, capsys):
 
 @pytest.mark.parametrize("case", BREAKS)
 def test_analyze_reports_a_broken_run(good_run, tmp_path, case, capsys):
-    from tools import analyze
+    from dynarm.tools import analyze
 
     run = broken_copy(good_run, tmp_path, BREAKS[case])
     before = snapshot(run)
@@ -195,7 +195,7 @@ def test_evaluation_uses_the_scenarios_recorded_with_the_run(good_run, tmp_path,
     from dynarm import config
     from dynarm.evaluate import evaluate_run
     from dynarm.recording import step_topic
-    from tools.load import read_mcap_file
+    from dynarm.tools.load import read_mcap_file
 
     run = tmp_path / RUN_NAME
     shutil.copytree(good_run, run)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tools.stats import iqm, probability_of_improvement, stratified_bootstrap_ci
+from dynarm.tools.stats import iqm, probability_of_improvement, stratified_bootstrap_ci
 
 rly_metrics = pytest.importorskip("rliable.metrics")
 rly_library = pytest.importorskip("rliable.library")

@@ -259,7 +259,7 @@ def test_table_slabs_frame_the_opening():
 
 
 def test_replay_draws_the_simulated_table():
-    from tools.replay import table_boxes
+    from dynarm.tools.replay import table_boxes
 
     c, hs = table_boxes(CFG["table"])
     slabs = geometry.table_slabs(CFG["table"])
@@ -273,7 +273,8 @@ def test_obs_dim():
 
 def test_import_dynarm_loads_no_simulator():
     code = ("import sys, dynarm, dynarm.task, dynarm.task.scenarios, dynarm.task.starts, dynarm.task.obstacles, "
-            "dynarm.task.guidance, dynarm.task.rewards, dynarm.task.geometry, tools.replay; "
+            "dynarm.task.guidance, dynarm.task.rewards, dynarm.task.geometry, dynarm.tools.replay, "
+            "dynarm.tools.stats, dynarm.tools.load; "
             "assert 'mani_skill' not in sys.modules and 'sapien' not in sys.modules, 'simulator imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
 

@@ -20,9 +20,9 @@ import synthetic
 from synthetic import EpisodeSpec, write_run
 
 from dynarm.recording import EPISODE_FIELDS, METRICS_FIELDS, STEP_FIELDS
-from tools import analyze, datadoc
-from tools.load import find_runs, load, read_mcap_file
-from tools.stats import (
+from dynarm.tools import analyze, datadoc
+from dynarm.tools.load import find_runs, load, read_mcap_file
+from dynarm.tools.stats import (
     ConvergenceParams,
     aggregate,
     convergence_episode,

@@ -407,7 +407,7 @@ def test_same_seed_same_run(smoke, tmp_path):
 def test_export_copies_the_small_results(smoke, tmp_path, capsys):
     import polars as pl
 
-    from tools import export
+    from dynarm.tools import export
 
     assert export.main([str(smoke), "--out", str(tmp_path), "--commit", "abc1234"]) == 0
     dest = tmp_path / smoke.name

@@ -1,4 +1,4 @@
-"""``python -m tools.analyze [RUN_DIR_OR_GLOB ...] [--out results]`` — tables and figures.
+"""``python -m dynarm.tools.analyze [RUN_DIR_OR_GLOB ...] [--out results]`` — tables and figures.
 
 Default runs: every run directory (one with ``config.yaml`` or ``mcap/``) under ``datasets/``. Writes into ``--out`` (created; files of the same name are
 replaced, nothing else is touched):
@@ -26,10 +26,10 @@ from pathlib import Path
 import polars as pl
 import torch
 
-from tools.figures import path_figures, training_figures
-from tools.load import TABLES, load, scene_config
-from tools.stats import ConvergenceParams, aggregate, improvement, run_stats
-from tools.tables import write_tables
+from .figures import path_figures, training_figures
+from .load import TABLES, load, scene_config
+from .stats import ConvergenceParams, aggregate, improvement, run_stats
+from .tables import write_tables
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
-    ap = OneLineParser(prog="python -m tools.analyze", description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog="python -m dynarm.tools.analyze", description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="*", default=["datasets"],
                     help="run directories, directories holding runs, or globs (default: datasets)")
     ap.add_argument("--out", default="results", type=Path, help="output directory (default: results)")

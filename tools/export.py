@@ -1,7 +1,7 @@
 """Copy a finished run's small results out of its dataset, for committing: the config, the
 evaluation, the training curve and the policy; the MCAP stays where it is.
 
-    python -m tools.export datasets/<run> [--out results/runs] [--commit SHA]
+    python -m dynarm.tools.export datasets/<run> [--out results/runs] [--commit SHA]
 
 Writes ``<out>/<run>/``: ``config.yaml``; ``eval/results.{json,md}`` (when evaluated);
 ``train_episodes.csv`` and ``train_metrics.csv`` (one row per training episode / metrics
@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from dynarm import rundir
-from tools.load import load
+from .load import load
 
 EPISODE_COLUMNS = ("episode", "return", "length", "success", "collision", "timeout", "rate", "beta_mean", "d_obs_min",
                    "wall_time")

@@ -25,8 +25,8 @@ import torch
 from matplotlib.patches import Circle
 
 from dynarm.arm import ee_position, forward_kinematics
-from tools.stats import ConvergenceParams, effective_window, smooth
-from tools.tables import ALGO_LABEL, VARIANT_LABEL, VARIANT_ORDER, policy_label
+from .stats import ConvergenceParams, effective_window, smooth
+from .tables import ALGO_LABEL, VARIANT_LABEL, VARIANT_ORDER, policy_label
 
 VARIANT_COLOR = {"traditional": "tab:red", "guidance_only": "tab:orange", "reward_only": "tab:green",
                  "improved": "tab:blue"}

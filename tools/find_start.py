@@ -1,7 +1,7 @@
 """Search a start configuration: tip at a given point, clear of the obstacles and the
 table, away from joint limits.
 
-    python -m tools.find_start [--tip 1.10 -0.60 0.30] [--tries 300]
+    python -m dynarm.tools.find_start [--tip 1.10 -0.60 0.30] [--tries 300]
 
 Gradient descent (Adam, autograd through :mod:`dynarm.arm`) from random configurations
 on: tip error, a soft-min of the obstacle clearance, table clearance and a joint-limit

@@ -1,7 +1,7 @@
-"""``python -m tools.replay RUN_DIR [--episode K] [--split eval|train]`` — one recorded episode
+"""``python -m dynarm.tools.replay RUN_DIR [--episode K] [--split eval|train]`` — one recorded episode
 as a Rerun recording (``.rrd``).
 
-Everything comes from the MCAP the run wrote (SPEC §6); no policy or simulator is run:
+Everything comes from the MCAP the run wrote (docs/data.md); no policy or simulator is run:
 
 * ``world/arm/links`` — the arm's collision capsules (:data:`dynarm.arm.CAPSULES`, the same
   shapes as the generated URDF's collision geometry), posed by forward kinematics of the
@@ -51,7 +51,7 @@ from dynarm.arm import (
 )
 from dynarm.rundir import RunDirError, check_files
 from dynarm.task.geometry import table_slabs
-from tools.load import load, scene_config
+from .load import load, scene_config
 
 APP_ID = "dynarm_replay"
 REWARD_TERMS = ("R_target", "R_avoid", "R_done", "R_energy", "R_t", "reward")
@@ -277,7 +277,7 @@ def _rerun_exe() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
-    ap = OneLineParser(prog="python -m tools.replay", description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog="python -m dynarm.tools.replay", description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path, help="run directory")
     ap.add_argument("--episode", type=int, default=None,
                     help="episode id (train) or trial index (eval); default: eval -> first, train -> last")

@@ -1,7 +1,7 @@
 """What an episode is worth under each variant's reward — crashing at once, timing out at a
 given clearance, reaching the target — and how close random exploration comes to the target.
 
-    python -m tools.returns [--task DynArmEnv1] [--episodes 200]
+    python -m dynarm.tools.returns [--task DynArmEnv1] [--episodes 200]
 
 The three kinds of episode are composed from the task's own reward terms and table
 (:mod:`dynarm.task.rewards`), with the arm at a constant clearance ``d_obs`` and moving

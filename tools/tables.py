@@ -16,7 +16,7 @@ from pathlib import Path
 
 import polars as pl
 
-from tools.stats import AGG_METRICS, ConvergenceParams
+from .stats import AGG_METRICS, ConvergenceParams
 
 # Paper Table 3 (DynArmEnv2, 500 trials):
 # success %, average reward, reward variance, average steps, step variance.

@@ -3,7 +3,7 @@ table that says how the task composes them.
 
 All arguments are batched tensors of shape (N,) (``qdot`` is (N, 6)); parameters come
 from the task config's ``reward`` block. Signs the paper's text leaves ambiguous are read
-as: approaching pays, obstacles and energy cost.
+as: approaching pays, obstacles and energy cost (docs/reading.md).
 """
 
 from __future__ import annotations
