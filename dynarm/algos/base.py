@@ -12,7 +12,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 
 import torch
 import torch.nn as nn
@@ -20,7 +20,7 @@ import torch.nn as nn
 from dynarm.config import ConfigError
 from dynarm.records import ALGO_METRICS
 
-from .nets import init_from_generator
+from .nets import EnsembleMLP
 
 
 def make_config(name: str, cfg_cls: type, hp: Mapping) -> object:
@@ -51,8 +51,8 @@ def normalise_config(cfg, floats: tuple[str, ...], ints: tuple[str, ...]) -> Non
         raise ValueError(f"{name}: batch_size and policy_frequency must be positive")
 
 
-def adam(params, lr: float, device: torch.device) -> torch.optim.Adam:
-    """Adam, fused into one kernel where this PyTorch supports it for ``device``, else foreach."""
+def adam(params, lr: float) -> torch.optim.Adam:
+    """Adam, fused into one kernel where this PyTorch supports it for the params' device, else foreach."""
     params = list(params)
     try:
         return torch.optim.Adam(params, lr=lr, fused=True)
@@ -102,13 +102,12 @@ class Agent:
         self._metric_count = [0] * len(ALGO_METRICS)
         return out
 
-    def build(self, make_nets: Callable[[], list[nn.Module]]) -> list[nn.Module]:
-        """The nets ``make_nets`` builds, initialised in order from the seeded CPU generator, on the device."""
+    def build(self, *nets: EnsembleMLP) -> list[EnsembleMLP]:
+        """``nets`` initialised in order from the seeded CPU generator (the global RNG is not
+        touched: EnsembleMLP draws nothing when it is constructed), on the device."""
         init_gen = torch.Generator().manual_seed(self.seed)
-        with torch.random.fork_rng(devices=[]):  # construction's own default init must not consume the global RNG
-            nets = make_nets()
         for net in nets:
-            init_from_generator(net, init_gen)
+            net.reset_parameters(init_gen)
         return [net.to(self.device) for net in nets]
 
     @torch.no_grad()

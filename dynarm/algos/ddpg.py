@@ -56,11 +56,11 @@ class DDPG(Agent):
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, device, seed: int):
         super().__init__(obs_dim, act_dim, cfg, device, seed)
-        self.actor, self.q = self.build(lambda: [EnsembleMLP(1, (obs_dim, *cfg.hidden, act_dim)),
-                                                 EnsembleMLP(1, (obs_dim + act_dim, *cfg.hidden, 1))])
+        self.actor, self.q = self.build(EnsembleMLP(1, (obs_dim, *cfg.hidden, act_dim)),
+                                        EnsembleMLP(1, (obs_dim + act_dim, *cfg.hidden, 1)))
         self.actor_target, self.q_target = frozen_copy(self.actor), frozen_copy(self.q)
-        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, self.device)
-        self.q_opt = adam(self.q.parameters(), cfg.critic_lr, self.device)
+        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr)
+        self.q_opt = adam(self.q.parameters(), cfg.critic_lr)
 
     def policy(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
         action = torch.tanh(self.actor(obs)[0])

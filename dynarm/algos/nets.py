@@ -1,5 +1,5 @@
 """The networks SAC and DDPG use: `EnsembleMLP`, n ReLU MLPs of one shape evaluated in one
-batched pass, with a hand-written backward; and their seeded initialisation.
+batched pass, with a hand-written backward and a seeded initialisation.
 
 Why by hand: on the CPU an update of SAC's networks is sixteen 256-wide matrix products
 plus many small element-wise ops, and autograd's bookkeeping, fresh allocations and the
@@ -28,7 +28,7 @@ class EnsembleMLP(nn.Module):
     def __init__(self, n: int, sizes, head_split: tuple[int, ...] | None = None):
         super().__init__()
         sizes = tuple(int(s) for s in sizes)
-        self.n, self.sizes = int(n), sizes
+        self.n = int(n)
         self.head_split = head_split or (sizes[-1],)
         if sum(self.head_split) != sizes[-1]:
             raise ValueError(f"head_split {head_split} does not add up to the output width {sizes[-1]}")
@@ -69,15 +69,13 @@ class EnsembleMLP(nn.Module):
         return buf
 
     @torch.no_grad()
-    def forward_cached(self, x: torch.Tensor, key: str, params: tuple | None = None):
+    def forward_cached(self, x: torch.Tensor, key: str):
         """Forward without autograd, keeping what :meth:`backward` needs: ``(out, acts)``,
         ``acts[i]`` = layer ``i``'s input. Buffers are named by ``key`` and overwritten by
-        the next call with that key. ``params``: other ``(weights, biases)`` of the same
-        shapes (a target network's)."""
-        weights, biases = params if params is not None else (self.weights, self.biases)
+        the next call with that key."""
         acts, h = [x], (x.expand(self.n, *x.shape) if x.dim() == 2 else x)
-        last = len(weights) - 1
-        for i, (w, b) in enumerate(zip(weights, biases)):
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             h = torch.baddbmm(b, h, w, out=self._buffer((key, i), (self.n, h.shape[1], w.shape[2]), h))
             if i < last:
                 h.relu_()
@@ -111,14 +109,3 @@ class EnsembleMLP(nn.Module):
                 return grad_in.sum(0) if a.dim() == 2 else grad_in
         return None
 
-
-def init_from_generator(module: nn.Module, g: torch.Generator) -> None:
-    """PyTorch's default init of every EnsembleMLP and nn.Linear in ``module``, drawn from
-    ``g`` instead of the global RNG."""
-    for m in module.modules():
-        if isinstance(m, EnsembleMLP):
-            m.reset_parameters(g)
-        elif isinstance(m, nn.Linear):
-            nn.init.kaiming_uniform_(m.weight, a=math.sqrt(5), generator=g)
-            bound = 1.0 / math.sqrt(m.in_features)
-            nn.init.uniform_(m.bias, -bound, bound, generator=g)
