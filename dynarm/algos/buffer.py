@@ -34,6 +34,10 @@ class ReplayBuffer:
 
     _FIELDS = ("obs", "action", "reward", "next_obs", "terminated")  # terminated as float: used as (1 - terminated)
 
+    def _join(self, cols: dict, n: int) -> torch.Tensor:
+        """(n, fields) rows on the device from the per-field tensors, in _FIELDS order."""
+        return torch.cat([cols[k].reshape(n, -1).to(device=self.device, dtype=torch.float32) for k in self._FIELDS], 1)
+
     def _split(self, rows: torch.Tensor) -> dict[str, torch.Tensor]:
         cols = dict(zip(self._FIELDS, rows.split(self._widths, dim=-1)))
         cols["reward"], cols["terminated"] = cols["reward"].squeeze(-1), cols["terminated"].squeeze(-1)
@@ -67,8 +71,7 @@ class ReplayBuffer:
             self.ptr = (self.ptr + n - self.capacity) % self.capacity
             n = self.capacity
         idx = (self.ptr + torch.arange(n, device=self.device)) % self.capacity
-        rows = torch.cat([cols[k].reshape(n, -1).to(device=self.device, dtype=torch.float32) for k in self._FIELDS], 1)
-        self.data[idx] = rows
+        self.data[idx] = self._join(cols, n)
         self.ptr = (self.ptr + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
@@ -93,6 +96,5 @@ class ReplayBuffer:
         size, ptr = int(sd["size"]), int(sd["ptr"])
         self.data.zero_()
         if size:
-            self.data[:size] = torch.cat([sd[k].reshape(size, -1).to(device=self.device, dtype=torch.float32)
-                                          for k in self._FIELDS], 1)
+            self.data[:size] = self._join(sd, size)
         self.size, self.ptr = size, ptr
