@@ -28,7 +28,8 @@ def test_compiled_kernels_equal_eager_batched(switch):
     cfg = load_task_config("DynArmEnv2", switch)
     g = torch.Generator().manual_seed(1)
     q, target, obstacles = _batch(cfg, g)
-    eager, fused = kernels.StepKernels(cfg, compile=False), kernels.StepKernels(cfg, compile=True)
+    table = rewards.reward_table(cfg)
+    eager, fused = kernels.StepKernels(cfg, table, compile=False), kernels.StepKernels(cfg, table, compile=True)
     frames = arm.forward_kinematics(q)
     args = (frames, q, 2 * torch.rand(N, 6, generator=g) - 1, target, torch.rand(N, generator=g),
             frames[:, -1, :3, :3], arm.Q_MIN.float(), arm.Q_MAX.float())
@@ -54,7 +55,8 @@ def test_compiled_fold_equals_eager():
     pos = torch.rand(N, 2, 3, generator=g)
     vel = 2 * torch.rand(N, 2, 3, generator=g) - 1
     eval_mask = torch.arange(N) % 3 == 0
-    fused = kernels.StepKernels(load_task_config("DynArmEnv2"), compile=True)
+    cfg = load_task_config("DynArmEnv2")
+    fused = kernels.StepKernels(cfg, rewards.reward_table(cfg), compile=True)
     for a, b in zip(fold_path(pos, vel, pos, eval_mask, substeps=5, h=0.01, half=0.15),
                     fused.fold(pos, vel, pos, eval_mask, substeps=5, h=0.01, half=0.15)):
         torch.testing.assert_close(b, a, atol=1e-6, rtol=1e-6)
@@ -90,7 +92,8 @@ def test_a_backend_that_cannot_compile_falls_back_to_eager(monkeypatch):
 
     monkeypatch.setattr(kernels.torch, "compile", broken_compile)
     cfg = load_task_config("DynArmEnv2")
-    fused, eager = kernels.StepKernels(cfg, compile=True), kernels.StepKernels(cfg, compile=False)
+    table = rewards.reward_table(cfg)
+    fused, eager = kernels.StepKernels(cfg, table, compile=True), kernels.StepKernels(cfg, table, compile=False)
     q, target, obstacles = _batch(cfg, torch.Generator().manual_seed(4))
     with pytest.warns(RuntimeWarning, match="torch.compile failed"):
         out = fused.measure(q, target, obstacles)

@@ -17,7 +17,7 @@ from dynarm import TASK_IDS, arm
 from dynarm.agent import DynArm
 from dynarm.config import ConfigError, apply_overrides, load_task_config
 from dynarm.task import obs_dim, rewards, scene
-from dynarm.task.kernels import StepKernels
+from dynarm.task.kernels import StepKernels, with_totals
 from dynarm.task.obstacles import ObstacleMotion
 from dynarm.task.scenarios import make_scenarios
 from dynarm.task.starts import TRIES, first_clear
@@ -84,7 +84,7 @@ class DynArmEnv(BaseEnv):
         self.max_episode_steps = c["max_episode_steps"]
         self.obs_dim = obs_dim(c)
         self.reward_table = rewards.reward_table(c)
-        self.kernels = StepKernels(c, compile=compile)
+        self.kernels = StepKernels(c, self.reward_table, compile=compile)
         self._rng = torch.Generator().manual_seed(0)  # episode randomization; reseeded by reset(seed=...)
         kwargs.setdefault("render_backend", "none")
         kwargs.setdefault("reward_mode", "dense")
@@ -289,8 +289,7 @@ class DynArmEnv(BaseEnv):
         if self._executed is None:  # a reset: nothing earned yet, beta of the start
             terms = rewards.terms(info, info["d_tar"], self.cfg["reward"])
             terms.update({k: torch.zeros_like(terms[k]) for k in ("R_target", "R_avoid", "R_done", "R_energy")})
-            terms["R_t"] = terms["R_target"] + terms["R_avoid"] + terms["R_done"]
-            terms["reward"] = rewards.compose(self.reward_table, terms, terms["beta"])
+            terms = with_totals(terms, self.reward_table)
         else:
             terms = self.kernels.reward(self._executed["d_tar"], info["d_tar"], info["d_obs"], info["success"],
                                         info["collision"], info["qdot"])

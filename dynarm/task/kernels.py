@@ -53,21 +53,26 @@ def measure(q, target, obstacle_pos, *, cfg: dict):
 def reward(d_tar_before, d_tar, d_obs, success, collision, qdot, *, cfg: dict, table: tuple):
     """The reward terms, ``beta``, ``R_t`` and ``reward`` of one step (a dict)."""
     state = {"d_tar": d_tar, "d_obs": d_obs, "success": success, "collision": collision, "qdot": qdot}
-    out = rewards.terms(state, d_tar_before, cfg["reward"])
-    out["R_t"] = out["R_target"] + out["R_avoid"] + out["R_done"]
-    out["reward"] = rewards.compose(table, out, out["beta"])
-    return out
+    return with_totals(rewards.terms(state, d_tar_before, cfg["reward"]), table)
+
+
+def with_totals(terms: dict, table: tuple) -> dict:
+    """``terms`` (the reward terms and ``beta``) plus ``R_t`` and their composition ``reward``."""
+    terms["R_t"] = terms["R_target"] + terms["R_avoid"] + terms["R_done"]
+    terms["reward"] = rewards.compose(table, terms, terms["beta"])
+    return terms
 
 
 class StepKernels:
-    """:func:`plan`, :func:`measure` and :func:`reward` with task config ``cfg`` bound, and ``fold``."""
+    """:func:`plan`, :func:`measure` and :func:`reward` with task config ``cfg`` and its
+    reward ``table`` bound, and ``fold``."""
 
-    def __init__(self, cfg: dict, *, compile: bool):
+    def __init__(self, cfg: dict, table: tuple, *, compile: bool):
         self.compiled = compile
         bound = {
             "plan": functools.partial(plan, cfg=cfg),
             "measure": functools.partial(measure, cfg=cfg),
-            "reward": functools.partial(reward, cfg=cfg, table=rewards.reward_table(cfg)),
+            "reward": functools.partial(reward, cfg=cfg, table=table),
             "fold": fold_path,
         }
         for name, fn in bound.items():
