@@ -198,13 +198,16 @@ def test_info_reward_is_the_blend_of_its_terms(env2):
     _, info = env2.reset(seed=5)
     env2.set_rate(0.5)
     delta, a_max = env2.cfg["reward"]["delta"], env2.cfg["a_max"]
+    g_actions = torch.Generator().manual_seed(5)  # the same actions whatever ran before
     for _ in range(20):
         d_tar_before = info["d_tar"]
-        _, reward, term, trunc, info = env2.step(torch.rand(6) * 2 - 1)
-        # executed velocity = the guided blend (paper eqs. 15-17), slowed inside delta
+        _, reward, term, trunc, info = env2.step(torch.rand(6, generator=g_actions) * 2 - 1)
+        # executed velocity = the guided blend (paper eqs. 15-17), slowed inside delta, and
+        # cut where the step would pass a joint limit
         g = torch.clamp(d_tar_before / delta, max=1.0)[:, None]
         blend = (info["qdot_inv"] * 0.5 + info["action"] * a_max * 0.5) * g
-        assert torch.allclose(info["qdot"], blend, atol=1e-4)
+        limited = (torch.clamp(info["q"] + blend * env2.dt, arm.Q_MIN.float(), arm.Q_MAX.float()) - info["q"]) / env2.dt
+        assert torch.allclose(info["qdot"], limited, atol=1e-4)
         b = info["beta"]
         expect = b * (info["R_target"] + info["R_avoid"] + info["R_done"]) + (1 - b) * info["R_energy"]
         assert torch.allclose(reward, expect, atol=1e-6)
