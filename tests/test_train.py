@@ -6,6 +6,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -426,4 +427,11 @@ def test_export_copies_the_small_results(smoke, tmp_path, capsys):
     unfinished.mkdir()
     (unfinished / "config.yaml").write_text((smoke / "config.yaml").read_text())
     assert export.main([str(unfinished), "--out", str(tmp_path / "x"), "--commit", "abc"]) == 2
+    # --force with a run whose agent file is broken: refused, and the earlier export stays whole
+    broken = tmp_path / "broken" / smoke.name
+    shutil.copytree(smoke, broken)
+    (broken / "checkpoints" / "final_agent.pt").write_bytes(b"truncated")
+    before = {p.name: p.read_bytes() for p in dest.iterdir() if p.is_file()}
+    assert export.main([str(broken), "--out", str(tmp_path), "--commit", "def", "--force"]) == 2
+    assert {p.name: p.read_bytes() for p in dest.iterdir() if p.is_file()} == before
     assert "error:" in capsys.readouterr().err

@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from dynarm import rundir
-from .load import load
+from .load import RUN_COLUMNS, load
 
 EPISODE_COLUMNS = ("episode", "return", "length", "success", "collision", "timeout", "rate", "beta_mean", "d_obs_min",
                    "wall_time")
@@ -33,28 +33,31 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     if not agent_path.is_file():
         raise rundir.RunDirError(f"{run} has not finished training (no checkpoints/final_agent.pt)")
     dest = Path(out) / run.name
-    if dest.exists():
-        if not force:
-            raise rundir.RunDirError(f"{dest} exists; --force replaces it")
-        shutil.rmtree(dest)
+    if dest.exists() and not force:
+        raise rundir.RunDirError(f"{dest} exists; --force replaces it")
+    # Everything is read before anything is written: a bad run leaves an earlier export whole.
     with rundir.reading(agent_path):
-        agent = torch.load(agent_path, map_location="cpu", weights_only=True)
+        actor = torch.load(agent_path, map_location="cpu", weights_only=True)["actor"]
     ds = load([str(run)], tables={"train": ["episodes", "metrics"]}, progress=False)
     if ds.errors:
         raise rundir.RunDirError(f"{run}: {ds.errors[0]}")
-    dest.mkdir(parents=True)
-    shutil.copy2(run / "config.yaml", dest / "config.yaml")
-    if (run / "eval").is_dir():
-        shutil.copytree(run / "eval", dest / "eval")
     episodes = ds.episodes.sort("episode").select(EPISODE_COLUMNS)
-    episodes.write_csv(dest / "train_episodes.csv", float_precision=5)
-    metrics = ds.metrics.sort("episode")
-    metrics.select([k for k in metrics.columns if k not in ("run", "task", "algo", "variant", "seed", "split",
-                                                             "file_index")]).write_csv(dest / "train_metrics.csv", float_precision=5)
+    metrics = ds.metrics.sort("episode").drop(RUN_COLUMNS)
     task = c.get("task", {})
-    torch.save({"algo": c.get("algo"), "observation": task.get("observation", task.get("obs_mode")),
-                "actor": agent["actor"]}, dest / "policy.pt")
-    (dest / "commit.txt").write_text(commit.strip() + "\n")
+    tmp = dest.with_name(dest.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    shutil.copy2(run / "config.yaml", tmp / "config.yaml")
+    if (run / "eval").is_dir():
+        shutil.copytree(run / "eval", tmp / "eval")
+    episodes.write_csv(tmp / "train_episodes.csv", float_precision=5)
+    metrics.write_csv(tmp / "train_metrics.csv", float_precision=5)
+    torch.save({"algo": c.get("algo"), "observation": task.get("observation", task.get("obs_mode")), "actor": actor},
+               tmp / "policy.pt")
+    (tmp / "commit.txt").write_text(commit.strip() + "\n")
+    if dest.exists():
+        shutil.rmtree(dest)
+    tmp.rename(dest)
     return dest
 
 
