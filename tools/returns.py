@@ -62,8 +62,8 @@ def random_exploration(task: str, episodes: int, seed: int = 0) -> dict:
                 break
         closest.append(best)
         lengths.append(n)
-    env.close()
     eta = env.cfg["reward"]["eta"]
+    env.close()
     return {"closest_median": statistics.median(closest), "closest_min": min(closest),
             "within_eta": sum(c < eta for c in closest) / episodes, "within_0.2": sum(c < 0.2 for c in closest) / episodes,
             "mean_length": statistics.fmean(lengths), "collision": collisions / episodes}
