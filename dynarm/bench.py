@@ -153,15 +153,20 @@ def bench_baselines(trials: int, task: str = "DynArmEnv2") -> dict[str, dict]:
 
 # ---------------------------------------------------------------------------- updates
 OBS, ACT, HIDDEN, BATCH = 12, 6, 256, 256
+SAC_PRODUCTS = 16  # HIDDEN x HIDDEN x BATCH matrix products in one SAC update (forward, backward, targets)
+
+
+def _mlp(i: int, o: int):
+    """The references' networks: a CleanRL MLP, two hidden ReLU layers."""
+    import torch.nn as nn
+
+    return nn.Sequential(nn.Linear(i, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, o))
 
 
 def _reference_sac():
     """CleanRL's sac_continuous_action.py update, on random data: the yardstick."""
     import torch.nn as nn
     import torch.nn.functional as F
-
-    def mlp(i, o):
-        return nn.Sequential(nn.Linear(i, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, o))
 
     class Actor(nn.Module):
         def __init__(self):
@@ -178,7 +183,7 @@ def _reference_sac():
             log_pi = (-0.5 * ((x - mean) / std) ** 2 - log_std - 0.9189385).sum(1) - torch.log(1 - a.pow(2) + 1e-6).sum(1)
             return a, log_pi
 
-    actor, q1, q2, q1_t, q2_t = Actor(), mlp(OBS + ACT, 1), mlp(OBS + ACT, 1), mlp(OBS + ACT, 1), mlp(OBS + ACT, 1)
+    actor, q1, q2, q1_t, q2_t = Actor(), _mlp(OBS + ACT, 1), _mlp(OBS + ACT, 1), _mlp(OBS + ACT, 1), _mlp(OBS + ACT, 1)
     q1_t.load_state_dict(q1.state_dict())
     q2_t.load_state_dict(q2.state_dict())
     q_opt = torch.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=3e-4)
@@ -222,13 +227,9 @@ def _reference_ddpg():
     """CleanRL's ddpg_continuous_action.py update, on random data."""
     import copy
 
-    import torch.nn as nn
     import torch.nn.functional as F
 
-    def mlp(i, o):
-        return nn.Sequential(nn.Linear(i, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, o))
-
-    actor, qf = mlp(OBS, ACT), mlp(OBS + ACT, 1)
+    actor, qf = _mlp(OBS, ACT), _mlp(OBS + ACT, 1)
     actor_t, qf_t = copy.deepcopy(actor), copy.deepcopy(qf)
     q_opt, actor_opt = torch.optim.Adam(qf.parameters(), lr=3e-4), torch.optim.Adam(actor.parameters(), lr=3e-4)
     data = _random_data()
@@ -297,6 +298,21 @@ def bench_updates(threads: list[int], seconds: float, rounds: int) -> list[dict]
     return out
 
 
+def products_floor_ms(threads: int, reps: int = 200) -> float:
+    """Milliseconds of SAC_PRODUCTS plain HIDDEN x HIDDEN x BATCH products (into a reused
+    output): what one SAC update's matrix work alone costs, the floor under its time."""
+    torch.set_num_threads(threads)
+    g = torch.Generator().manual_seed(0)
+    x, w = torch.randn(BATCH, HIDDEN, generator=g), torch.randn(HIDDEN, HIDDEN, generator=g)
+    out = torch.empty(BATCH, HIDDEN)
+    for _ in range(20):
+        torch.mm(x, w, out=out)
+    t0 = time.perf_counter()
+    for _ in range(reps * SAC_PRODUCTS):
+        torch.mm(x, w, out=out)
+    return (time.perf_counter() - t0) / reps * 1e3
+
+
 # ---------------------------------------------------------------------------- train
 # Average episode length of a full improved-SAC run, for the projection: the learning check's
 # DynArmEnv1 seeds 0 and 1 ran 230,325 and 235,763 env steps in 5,000 episodes.
@@ -361,6 +377,10 @@ def main(argv: list[str] | None = None) -> int:
         for r in bench_updates(a.threads, a.seconds, a.rounds):
             print(f"{r['algo']:<5} {r['threads']:>7} {r['reference']:>15.1f} {r['dynarm']:>12.1f} {r['ratio']:>6.2f}")
         print("(target: SAC ratio >= 2 at 1 and 2 threads)")
+        for t in a.threads:
+            ms = products_floor_ms(t)
+            print(f"floor, {t} thread(s): {SAC_PRODUCTS} products {HIDDEN}x{HIDDEN}x{BATCH} alone take "
+                  f"{ms:.2f} ms = {1e3 / ms:.0f} SAC updates/s at most")
         return 0
     if a.what == "train":
         r = bench_train(a.task, a.episodes, a.threads, a.learning_starts)
