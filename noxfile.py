@@ -29,7 +29,8 @@ def tests(session: nox.Session) -> None:
 
 @nox.session
 def analyze(session: nox.Session) -> None:
-    """Tables and figures from recorded runs: `nox -s analyze -- datasets/<run> ...` (default: all of datasets/)."""
+    """Tables and figures from recorded or exported runs: `nox -s analyze -- datasets/<run> ...` or
+    `nox -s analyze -- results/runs` (the committed exports, no MCAP needed; default: all of datasets/)."""
     _install(session)
     session.run("python", "-m", "dynarm.tools.analyze", *session.posargs)
 

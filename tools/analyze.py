@@ -1,7 +1,12 @@
 """``python -m dynarm.tools.analyze [RUN_DIR_OR_GLOB ...] [--out results]`` — tables and figures.
 
-Default runs: every run directory (one with ``config.yaml`` or ``mcap/``) under ``datasets/``. Writes into ``--out`` (created; files of the same name are
-replaced, nothing else is touched):
+Default runs: every run directory (one with ``config.yaml`` or ``mcap/``) under ``datasets/``.
+Exported runs (``results/runs``, see tools.export) are read from their CSVs and give the same
+tables and figures, without the MCAP: ``python -m dynarm.tools.analyze results/runs``. Their
+path figure can show only the first ``tools.export.PATH_SCENARIOS`` scenarios
+(``--scenario``); an export from before ``eval_trials.csv`` gives its training statistics
+and figures only (a warning). Datasets and exports mix. Writes into ``--out`` (created;
+files of the same name are replaced, nothing else is touched):
 
 * ``table3.md/.csv`` (paper Table 3 layout, paper values beside ours), ``runs.md/.csv``,
   ``aggregate.md/.csv``, ``improvement.md/.csv`` (see tools.tables);
@@ -12,9 +17,10 @@ replaced, nothing else is touched):
 * ``load_report.txt``: every file or run that could not be read, and every warning.
 
 Exit status: 0 all inputs read; 2 results written but some inputs could not be read
-(listed, one line each: a damaged MCAP file, or a run directory whose ``config.yaml`` or
-checkpoint is broken — its data are still analysed, with the config stored in its MCAP); 1 nothing to analyse, bad arguments or an unexpected failure (one
-``error:`` line, no traceback; ``DYNARM_DEBUG=1`` shows it).
+(listed, one line each: a damaged MCAP file or exported CSV, or a run directory whose
+``config.yaml`` or checkpoint is broken — its data are still analysed, with the config stored
+in its MCAP); 1 nothing to analyse, bad arguments or an unexpected failure (one ``error:``
+line, no traceback; ``DYNARM_DEBUG=1`` shows it).
 """
 
 from __future__ import annotations
@@ -95,6 +101,7 @@ def _main(argv: list[str] | None) -> int:
         print(f"error: {e}", file=sys.stderr)
     for w in ds.warnings:
         print(f"warning: {w}", file=sys.stderr)
+    # Run directories holding suite results only (no MCAP, no exported CSVs): still a result.
     if ds.episodes.height == 0 and ds.steps.height == 0 and suite_written:
         print("analysed the suite results only (no recordings); wrote:\n" + "\n".join(f"  {p}" for p in suite_written))
         return 0

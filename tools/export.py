@@ -3,11 +3,27 @@ evaluation, the training curve and the policy; the MCAP stays where it is.
 
     python -m dynarm.tools.export datasets/<run> [--out results/runs] [--commit SHA]
 
-Writes ``<out>/<run>/``: ``config.yaml``; ``eval/results.{json,md}`` (when evaluated);
-``train_episodes.csv`` and ``train_metrics.csv`` (one row per training episode / metrics
-record, from the run's MCAP); ``policy.pt`` (the actor's weights only, a few hundred KB,
-loadable with ``torch.load(weights_only=True)``); ``commit.txt``, the commit the run ran on.
-An existing export of the same run is refused (``--force`` replaces it).
+Writes ``<out>/<run>/``:
+
+* ``config.yaml``; ``eval/results.{json,md}`` (when evaluated); ``commit.txt``, the commit
+  the run ran on; ``policy.pt`` (the actor's weights only, a few hundred KB, loadable with
+  ``torch.load(weights_only=True)``);
+* ``train_episodes.csv`` and ``train_metrics.csv``: one row per training episode / metrics
+  record, from the run's MCAP (floats to 5 decimals);
+* ``eval_trials.csv``: one row per evaluation trial, the trials ``tools.stats.eval_episodes``
+  keeps (a scenario recorded twice: the latest file's), with the recording's ``file_index``
+  and the trial's ``path_length``, ``jerk_ms`` and ``clearance`` from
+  ``tools.stats.episode_metrics``; floats written exactly, so statistics of an export equal
+  those of its dataset. Header only for a run never evaluated;
+* ``eval_paths.csv``: the steps of the first :data:`PATH_SCENARIOS` of those trials (by
+  scenario id), only the fields the path figure draws (``tools.figures.path_figures``),
+  vectors flattened to ``q_0``.. ``q_5``, ``obstacle_pos_0_0``.. ``obstacle_pos_1_2``;
+  floats rounded to :data:`PATH_DECIMALS` decimals (0.1 mm, far below a pixel).
+
+``tools.load`` reads such a directory as it reads a dataset, so ``python -m
+dynarm.tools.analyze results/runs`` works without the MCAP. Everything is read before
+anything is written; an existing export of the same run is refused (``--force`` replaces it,
+keeping its ``suite/`` results unless the dataset has its own).
 """
 
 from __future__ import annotations
@@ -17,13 +33,34 @@ import shutil
 import sys
 from pathlib import Path
 
+import polars as pl
+import polars.selectors as cs
 import torch
 
 from dynarm import rundir
-from .load import RUN_COLUMNS, load
+from .load import EXPORT_FILES, RUN_COLUMNS, TRIAL_METRICS, flatten, load
+from .stats import EPISODE_KEYS, episode_metrics, eval_episodes
 
 EPISODE_COLUMNS = ("episode", "return", "length", "success", "collision", "timeout", "rate", "beta_mean", "d_obs_min",
                    "wall_time")
+TRIAL_COLUMNS = ("file_index", "scenario", "env", "episode", "return", "length", "success", "collision", "timeout",
+                 *TRIAL_METRICS)
+PATH_COLUMNS = ("file_index", "scenario", "env", "episode", "step", "q", "ee_pos", "obstacle_pos", "target_pos")
+PATH_SCENARIOS = 4  # the path figure's default is the smallest scenario; a few more for --scenario (~13 KB each)
+PATH_DECIMALS = 4
+
+
+def eval_tables(ds) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """(trials, paths) of a loaded run's evaluation split, as eval_trials.csv / eval_paths.csv hold them."""
+    ev, _ = eval_episodes(ds.episodes)
+    steps = ds.steps.filter(pl.col("split") == "eval")
+    em = episode_metrics(steps, {name: info.dt for name, info in ds.infos.items()})  # as tools.stats.run_stats
+    keys = list(EPISODE_KEYS)
+    trials = ev.join(em, on=keys, how="left").sort("scenario", "file_index", "env", "episode")
+    first = trials.select(keys).head(PATH_SCENARIOS)
+    paths = steps.join(first, on=keys, how="semi").sort("scenario", "file_index", "env", "episode", "step")
+    paths = flatten(paths.select(PATH_COLUMNS), "steps").with_columns(cs.float().round(PATH_DECIMALS))
+    return trials.select(TRIAL_COLUMNS), paths
 
 
 def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Path:
@@ -38,11 +75,12 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     # Everything is read before anything is written: a bad run leaves an earlier export whole.
     with rundir.reading(agent_path):
         actor = torch.load(agent_path, map_location="cpu", weights_only=True)["actor"]
-    ds = load([str(run)], tables={"train": ["episodes", "metrics"]}, progress=False)
+    ds = load([str(run)], tables={"train": ["episodes", "metrics"], "eval": ["episodes", "steps"]}, progress=False)
     if ds.errors:
         raise rundir.RunDirError(f"{run}: {ds.errors[0]}")
-    episodes = ds.episodes.sort("episode").select(EPISODE_COLUMNS)
+    episodes = ds.episodes.filter(pl.col("split") == "train").sort("episode").select(EPISODE_COLUMNS)
     metrics = ds.metrics.sort("episode").drop(RUN_COLUMNS)
+    trials, paths = eval_tables(ds)
     task = c.get("task", {})
     tmp = dest.with_name(dest.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -50,11 +88,20 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     shutil.copy2(run / "config.yaml", tmp / "config.yaml")
     if (run / "eval").is_dir():
         shutil.copytree(run / "eval", tmp / "eval")
-    episodes.write_csv(tmp / "train_episodes.csv", float_precision=5)
-    metrics.write_csv(tmp / "train_metrics.csv", float_precision=5)
+    episodes.write_csv(tmp / EXPORT_FILES["train", "episodes"], float_precision=5)
+    metrics.write_csv(tmp / EXPORT_FILES["train", "metrics"], float_precision=5)
+    # floats in their shortest exact form: the statistics of the export are the dataset's
+    trials.write_csv(tmp / EXPORT_FILES["eval", "episodes"])
+    paths.write_csv(tmp / EXPORT_FILES["eval", "steps"])
     torch.save({"algo": c.get("algo"), "observation": task.get("observation", task.get("obs_mode")), "actor": actor},
                tmp / "policy.pt")
     (tmp / "commit.txt").write_text(commit.strip() + "\n")
+    # Suite results belong to the policy, which a re-export does not change: the dataset's
+    # (when it was evaluated there), else those an earlier export already holds.
+    for suite in (run / "suite", dest / "suite"):
+        if suite.is_dir():
+            shutil.copytree(suite, tmp / "suite")
+            break
     if dest.exists():
         shutil.rmtree(dest)
     tmp.rename(dest)

@@ -1,4 +1,5 @@
-"""Read recorded runs (MCAP, see ``dynarm.recording``) into polars frames.
+"""Read recorded runs (MCAP, see ``dynarm.recording``) and exported runs (CSV, see
+``tools.export``) into polars frames.
 
 ``load(["datasets"])`` -> :class:`Dataset` with frames ``steps``, ``episodes`` and
 ``metrics`` (one row per message) and ``runs`` (one row per run), each data row tagged with
@@ -17,12 +18,22 @@
   what was recovered. A file that is not MCAP, or a run directory without recordings, is an
   error naming it. Problems are collected in ``Dataset.errors`` / ``Dataset.warnings`` and
   never stop the other runs from loading.
+* Exported runs: a directory with ``config.yaml`` and ``train_episodes.csv`` but no ``mcap/``
+  (``results/runs/<group>/<run>``). Its CSVs give the same frames, same dtypes and tags:
+  training episodes (``train_episodes.csv``; the fields it leaves out are null) and metrics,
+  evaluation episodes (``eval_trials.csv``, with the per-trial ``path_length``, ``jerk_ms``
+  and ``clearance`` of ``tools.stats.episode_metrics``) and the evaluation steps of the first
+  scenarios (``eval_paths.csv``, vectors flattened to ``q_0``.. ``obstacle_pos_1_2``). No
+  training steps. A CSV that is cut short or malformed is an error naming it; an export from
+  before ``eval_trials.csv`` gives its training frames and a warning.
 """
 
 from __future__ import annotations
 
 import glob
 import hashlib
+import io
+import itertools
 import json
 import os
 import struct
@@ -31,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from collections.abc import Iterable, Sequence
 
+import numpy as np
 import polars as pl
 from mcap.exceptions import InvalidMagic
 from mcap.records import Channel, Footer, Message
@@ -65,6 +77,12 @@ __all__ = [
     "load_run",
     "polars_schema",
     "scene_config",
+    "EXPORT_FILES",
+    "TRIAL_METRICS",
+    "is_export",
+    "flat_columns",
+    "flatten",
+    "read_export_csv",
 ]
 
 TABLES = ("steps", "episodes", "metrics")
@@ -74,6 +92,17 @@ RUN_COLUMNS = ("run", "task", "algo", "variant", "seed", "split", "file_index")
 CACHE_VERSION = "2"
 _CACHE_KEY = "dynarm_cache"
 _FIELDS = {"steps": STEP_FIELDS, "episodes": EPISODE_FIELDS, "metrics": METRICS_FIELDS}
+# An exported run's CSV for each (split, table) (tools.export writes them).
+EXPORT_FILES = {
+    ("train", "episodes"): "train_episodes.csv",
+    ("train", "metrics"): "train_metrics.csv",
+    ("eval", "episodes"): "eval_trials.csv",
+    ("eval", "steps"): "eval_paths.csv",
+}
+# Per-trial metrics (tools.stats.episode_metrics) an export's evaluation episodes carry.
+TRIAL_METRICS = ("path_length", "jerk_ms", "clearance")
+# Columns an export's CSV may hold beyond the recorded fields.
+_EXPORT_EXTRA = {"file_index": pl.Int64, **{c: pl.Float64 for c in TRIAL_METRICS}}
 
 
 class LoadError(Exception):
@@ -118,6 +147,7 @@ class RunInfo:
     dt: float | None
     eval_task: str | None = None  # the task the evaluation split ran on (config eval.task)
     files: dict[str, list[Path]] = field(default_factory=dict)
+    exported: bool = False  # an exported run (CSVs, see tools.export), not a dataset
 
     def row(self) -> dict:
         return {
@@ -132,6 +162,7 @@ class RunInfo:
             "path": str(self.path),
             "n_train_files": len(self.files.get("train", [])),
             "n_eval_files": len(self.files.get("eval", [])),
+            "exported": self.exported,
         }
 
 
@@ -159,7 +190,13 @@ def _variant(cfg: dict) -> str | None:
 
 
 def _is_run_dir(p: Path) -> bool:
-    return (p / "config.yaml").is_file() or (p / "mcap").is_dir()
+    return (p / "config.yaml").is_file() or (p / "mcap").is_dir()  # an export has config.yaml too
+
+
+def is_export(p: Path) -> bool:
+    """An exported run (tools.export): config.yaml and train_episodes.csv, no recordings."""
+    p = Path(p)
+    return (p / "config.yaml").is_file() and (p / "train_episodes.csv").is_file() and not (p / "mcap").is_dir()
 
 
 def _run_dirs_under(root: Path) -> list[Path]:
@@ -250,6 +287,7 @@ def read_run_info(path: Path) -> tuple[RunInfo, list[str]]:
         dt=float(dt) if dt is not None else None,
         eval_task=_get(cfg, "eval.task") or _get(cfg, "task.name"),
         files=files,
+        exported=is_export(path),
     )
     return info, warns
 
@@ -421,6 +459,140 @@ def read_mcap_file(path: Path, tables: Sequence[str] = TABLES, *, use_cache: boo
 
 
 # ----------------------------------------------------------------------------------------
+# exported runs (CSV)
+
+# The fields each exported CSV must hold (the rest may be left out: they come back null).
+_EXPORT_REQUIRED = {
+    ("train", "episodes"): ("episode", "return", "length", "success"),
+    ("train", "metrics"): ("episode",),
+    ("eval", "episodes"): ("scenario", "env", "episode", "return", "length", "success", "collision", "timeout"),
+    ("eval", "steps"): ("scenario", "env", "episode", "step", "q", "ee_pos", "obstacle_pos", "target_pos"),
+}
+
+
+def _element_names(name: str, shape: tuple[int, ...]) -> list[str]:
+    return [f"{name}_" + "_".join(map(str, idx)) for idx in itertools.product(*map(range, shape))]
+
+
+def flat_columns(table: str) -> dict[str, str]:
+    """CSV column -> field of a table: a vector field ``v`` of shape (2, 3) is the columns
+    ``v_0_0, v_0_1, .., v_1_2`` (row-major); a scalar keeps its name."""
+    out = {}
+    for name, (typ, shape, _, _) in _FIELDS[table].items():
+        for c in _element_names(name, shape) if typ == "vec" else [name]:
+            out[c] = name
+    return out
+
+
+def flatten(df: pl.DataFrame, table: str) -> pl.DataFrame:
+    """A table's frame with each vector column as one Float64 column per element (CSV has no arrays)."""
+    exprs = []
+    for c in df.columns:
+        spec = _FIELDS[table].get(c)
+        if spec is None or spec[0] != "vec":
+            exprs.append(pl.col(c))
+            continue
+        for col, idx in zip(_element_names(c, spec[1]), itertools.product(*map(range, spec[1]))):
+            e = pl.col(c)
+            for i in idx:
+                e = e.arr.get(i)
+            exprs.append(e.alias(col))
+    return df.select(exprs)
+
+
+def _first_line(e: BaseException) -> str:
+    return (str(e).strip().splitlines() or [""])[0]
+
+
+def read_export_csv(path: Path, table: str, required: Sequence[str] = ()) -> pl.DataFrame:
+    """One CSV of an exported run as a ``table`` frame: every field with the dtype the MCAP
+    path gives (vectors as Array; fields the file leaves out are null), then any extra
+    columns (``file_index``, the per-trial metrics). LoadError naming the file when it is cut
+    short, malformed, or lacks one of the ``required`` fields."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise LoadError(f"{path}: cannot read ({e.strerror or e})") from None
+    if not raw:
+        raise LoadError(f"{path}: empty file (0 bytes), not an exported CSV")
+    # polars would read a line cut short as nulls: check every line is whole first
+    if not raw.endswith(b"\n"):
+        raise LoadError(f"{path}: truncated (its last line is incomplete)")
+    lines = raw.split(b"\n")[:-1]
+    header = lines[0].decode(errors="replace").split(",")
+    for i, line in enumerate(lines[1:], start=2):
+        if line.count(b",") != len(header) - 1:
+            raise LoadError(f"{path}: line {i} has {line.count(b',') + 1} fields, its header {len(header)} "
+                            f"(a damaged file)")
+    flat, schema = flat_columns(table), polars_schema(table)
+    # a field's name where its elements belong, or a duplicate: not ours, left out
+    header_ok = [c for c in header if c in flat or c not in schema]
+    dtypes = {c: (pl.Float64 if flat[c] != c else schema[c]) if c in flat else _EXPORT_EXTRA[c]
+              for c in header_ok if c in flat or c in _EXPORT_EXTRA}
+    try:
+        df = pl.read_csv(io.BytesIO(raw), columns=header_ok, schema_overrides=dtypes, infer_schema_length=None)
+    except Exception as e:
+        raise LoadError(f"{path}: not a readable CSV ({type(e).__name__}: {_first_line(e)})") from None
+    cols: list[pl.Series] = []
+    for name, dt in schema.items():
+        spec = _FIELDS[table][name]
+        names = _element_names(name, spec[1]) if spec[0] == "vec" else [name]
+        have = [c for c in names if c in df.columns]
+        if have and len(have) < len(names):
+            raise LoadError(f"{path}: {name} has {len(have)} of its {len(names)} columns ({names[0]}..{names[-1]})")
+        if not have:
+            if name in required:
+                raise LoadError(f"{path}: no {name} column{'s' if len(names) > 1 else ''}")
+            cols.append(pl.Series(name, [None] * df.height, dtype=dt))
+        elif spec[0] == "vec":
+            arr = df.select(names).to_numpy().astype(np.float64).reshape(df.height, *spec[1])
+            cols.append(pl.Series(name, arr, dtype=dt))
+        else:
+            s = df[name]
+            if name in required and spec[0] in ("int", "bool") and s.null_count():
+                raise LoadError(f"{path}: line {int(s.is_null().arg_true()[0]) + 2}: no {name} value")
+            cols.append(s)
+    extra = [df[c] for c in df.columns if c not in flat]
+    return pl.DataFrame(cols + extra)
+
+
+def _read_export(info: RunInfo, per_split: dict[str, list[str]]) -> tuple[list[tuple[str, pl.DataFrame]], list[str], list[str]]:
+    """The frames of an exported run's CSVs, tagged. Returns ([(table, frame)], errors, warnings)."""
+    frames, errors, warns = [], [], []
+    trials = info.path / EXPORT_FILES["eval", "episodes"]
+    for split, wanted in per_split.items():
+        for table in wanted:
+            name = EXPORT_FILES.get((split, table))
+            if name is None:  # training steps are not exported
+                continue
+            path = info.path / name
+            if not path.is_file():
+                if path == trials:
+                    warns.append(f"{path}: missing (an export from before it was written): training statistics "
+                                 f"only; python -m dynarm.tools.export <dataset run> --force re-creates it")
+                elif split == "train" or trials.is_file():  # (no trials: warned above)
+                    warns.append(f"{path}: missing; python -m dynarm.tools.export <dataset run> --force re-creates it")
+                continue
+            try:
+                df = read_export_csv(path, table, _EXPORT_REQUIRED[split, table])
+            except LoadError as e:
+                errors.append(str(e))
+                continue
+            except Exception as e:  # unexpected: still name the file, still go on
+                errors.append(f"{path}: {type(e).__name__}: {_first_line(e)}")
+                continue
+            # The evaluation CSVs keep the recording's file index ("latest file wins" stays
+            # readable); training rows have none (-1).
+            index = df["file_index"] if "file_index" in df.columns else None
+            tagged = _tag(df.drop("file_index", strict=False), info, split, -1)
+            if index is not None:
+                tagged = tagged.with_columns(index.alias("file_index"))
+            frames.append((table, tagged))
+    return frames, errors, warns
+
+
+# ----------------------------------------------------------------------------------------
 # many runs
 
 
@@ -488,11 +660,18 @@ def load(
             info.name = f"{d.parent.name}/{d.name}"
         infos[info.name] = info
         errors.extend(problems(d))  # a broken config.yaml or checkpoint (the data may still load)
-        if not any(info.files.values()):
-            errors.append(f"{d}: no MCAP recordings in {d / 'mcap'}")
+        if not info.exported and not any(info.files.values()):
+            errors.append(f"{d}: no MCAP recordings in {d / 'mcap'} (nor an exported run's train_episodes.csv)")
 
     jobs = [(info, s, f) for info in infos.values() for s in splits for f in info.files.get(s, [])]
     parts: dict[str, list[pl.DataFrame]] = {t: [] for t in TABLES}
+    for info in infos.values():
+        if info.exported:
+            frames_, e, w = _read_export(info, per_split)
+            errors.extend(e)
+            warns.extend(w)
+            for t, df in frames_:
+                parts[t].append(df)
     for info, split, f in tqdm(jobs, desc="loading runs", unit="file", disable=None if progress else True):
         want = [t for t in per_split[split] if t in tables_for(split)]
         if not want:

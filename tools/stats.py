@@ -29,7 +29,10 @@ Per-episode definitions (used by :func:`episode_metrics`):
 Per-run evaluation columns (:func:`run_stats`): success / collision / timeout rates (%) over
 the run's evaluation trials, with a Wilson 95 % score interval on the success rate; average
 reward = mean episode return; reward and step variances are population variances (ddof=0,
-as ``dynarm.evaluate``); average steps over all trials, successful or not.
+as ``dynarm.evaluate``); average steps over all trials, successful or not. Path length,
+jerk and clearance come from the trials' steps; an exported run (``tools.export``) records
+only a few scenarios' steps, so its trials carry these per-trial values, which are used as
+they are.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ import scipy.stats
 import torch
 
 from dynarm.arm import ee_position, forward_kinematics
+from .load import TRIAL_METRICS
 
 GROUP = ("task", "algo", "variant")
 
@@ -224,7 +228,7 @@ EPISODE_KEYS = ("run", "split", "file_index", "env", "episode")
 
 def episode_metrics(steps: pl.DataFrame, dt_by_run: dict[str, float]) -> pl.DataFrame:
     """Path length, mean squared jerk and clearance per recorded episode (see module doc)."""
-    cols = ["path_length", "jerk_ms", "clearance"]
+    cols = list(TRIAL_METRICS)
     if steps.height == 0:
         return pl.DataFrame(schema={**{k: steps.schema.get(k, pl.Int64) for k in EPISODE_KEYS},
                                     **{c: pl.Float64 for c in cols}})
@@ -279,7 +283,13 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
     evaluation split and training curve. ``ds`` is a tools.load.Dataset."""
     ev, notes = eval_episodes(ds.episodes)
     dt_by_run = {name: info.dt for name, info in ds.infos.items()}
-    em = episode_metrics(ds.steps.filter(pl.col("split") == "eval"), dt_by_run) if ds.steps.height else None
+    # An exported run's trials carry their metrics (its steps cover only a few scenarios);
+    # a dataset's are computed from its steps.
+    carried = set()
+    if all(c in ev.columns for c in TRIAL_METRICS):
+        carried = set(ev.filter(pl.any_horizontal(pl.col(c).is_not_null() for c in TRIAL_METRICS))["run"].to_list())
+    ev_steps = ds.steps.filter((pl.col("split") == "eval") & ~pl.col("run").is_in(list(carried)))
+    em = episode_metrics(ev_steps, dt_by_run) if ds.steps.height else None
     rows = []
     for name, info in ds.infos.items():
         e = ev.filter(pl.col("run") == name)
@@ -311,17 +321,21 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
                 collision_pct=100.0 * float(e["collision"].sum()) / n,
                 timeout_pct=100.0 * float(e["timeout"].sum()) / n,
             )
-            if em is not None:
+            m = None
+            if name in carried:
+                # the trials that had steps (as the semi-join below), in episode_metrics' order
+                m = e.filter(pl.col("path_length").is_not_null()).sort(EPISODE_KEYS)
+            elif em is not None:
                 # the same trials as the summaries kept above
                 m = em.join(e.select("run", "file_index", "env", "episode"), on=["run", "file_index", "env", "episode"],
                             how="semi")
-                if m.height:
-                    row.update(
-                        path_length_m=m["path_length"].mean(),
-                        jerk_ms=m["jerk_ms"].drop_nans().mean(),
-                        clearance_min_m=m["clearance"].drop_nans().min(),
-                        clearance_mean_min_m=m["clearance"].drop_nans().mean(),
-                    )
+            if m is not None and m.height:
+                row.update(
+                    path_length_m=m["path_length"].mean(),
+                    jerk_ms=m["jerk_ms"].drop_nans().mean(),
+                    clearance_min_m=m["clearance"].drop_nans().min(),
+                    clearance_mean_min_m=m["clearance"].drop_nans().mean(),
+                )
         tc = training_curve(ds.episodes, name)
         row["train_episodes"] = tc.height
         if tc.height:
