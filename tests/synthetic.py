@@ -142,6 +142,17 @@ def config(task="DynArmEnv2", algo="sac", variant="improved", seed=0, episodes=2
     }
 
 
+def set_keys(cfg: dict, overrides: dict | None) -> dict:
+    """``cfg`` with each dotted key of ``overrides`` set (parents created), in place."""
+    for dotted, value in (overrides or {}).items():
+        node = cfg
+        *parents, leaf = dotted.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return cfg
+
+
 def write_run(
     root: Path,
     *,
@@ -159,13 +170,15 @@ def write_run(
     dt: float = 0.05,
     name: str | None = None,
     success_fn: Callable[[int], bool] | None = None,
+    overrides: dict | None = None,
 ) -> Path:
-    """Write one run directory (config.yaml + mcap/train-*.mcap + mcap/eval-*.mcap)."""
+    """Write one run directory (config.yaml + mcap/train-*.mcap + mcap/eval-*.mcap);
+    ``overrides``: dotted config keys to set (e.g. ``{"reading": "reachable"}``)."""
     returns = np.asarray(train_returns if train_returns is not None else learning_curve(train_episodes), float)
     n = len(returns)
     run = Path(root) / (name or f"{task}-{algo}-{variant}-s{seed}")
     (run / "mcap").mkdir(parents=True, exist_ok=False)
-    cfg = config(task, algo, variant, seed, n, dt)
+    cfg = set_keys(config(task, algo, variant, seed, n, dt), overrides)
     (run / "config.yaml").write_text(yaml.safe_dump(cfg))
     succ = success_fn or (lambda i: returns[i] > 0)
     with RunRecorder(run / "mcap", "train", cfg) as rec:

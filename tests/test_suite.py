@@ -272,8 +272,8 @@ def test_suite_table_across_runs(tmp_path):
                                                             "potential_field": {"success_pct": 74.8}}}})
     proto = df["protocol"][0]
     assert df["protocol"].n_unique() == 1  # the same training config but the seed
-    assert f"| DynArmEnv1 paper sac improved (protocol {proto}) | 50.0 [25.0–75.0] (2) |" in text
-    assert "| IK alone | 26.2 |" in text and f"| DynArmEnv1-sac-improved-s1 | {proto} | crossing | 25.0 [" in text
+    assert "| DynArmEnv1 (paper) sac improved | 50.0 [25.0–75.0] (2) |" in text
+    assert "| IK alone | 26.2 |" in text and f"| DynArmEnv1-sac-improved-s1 | paper | {proto} | crossing | 25.0 [" in text
 
 
 def test_between_placement_puts_the_cylinders_near_the_path_clear_of_arm_and_target():

@@ -16,6 +16,9 @@ files of the same name are replaced, nothing else is touched):
   run, with the baselines (see tools.suite_table);
 * ``load_report.txt``: every file or run that could not be read, and every warning.
 
+Runs are pooled only within one training setting (reading and changed options, e.g.
+``paper, between``; ``tools.load.setting_of``), shown as each table's Setting column.
+
 Exit status: 0 all inputs read; 2 results written but some inputs could not be read
 (listed, one line each: a damaged MCAP file or exported CSV, or a run directory whose
 ``config.yaml`` or checkpoint is broken — its data are still analysed, with the config stored

@@ -7,6 +7,12 @@
 * ``rate_beta_<task>.png`` — guidance rate and adaptive-reward β (episode mean) over training.
 * ``fig9_paths_<task>_scenario<k>.png`` — end-effector and obstacle-centre paths of one
   evaluation scenario in the x–y plane, one panel per algorithm × variant (paper Figure 9).
+
+Runs of different training settings (``tools.load.setting_of``) are never pooled: where a
+task's runs have several, the curves are one line per (setting, variant) in each algorithm's
+panel — colour by variant, line style by setting, legend "Improved (paper, between) (n=3)" —
+and the path figure has one row of panels per (setting, algorithm). With one setting the
+legends are the variants alone and the setting is named in the panel titles.
 """
 
 from __future__ import annotations
@@ -25,7 +31,8 @@ import torch
 from matplotlib.patches import Circle
 
 from dynarm.arm import ee_position, forward_kinematics
-from .stats import ConvergenceParams, effective_window, smooth
+from .load import setting_order
+from .stats import ConvergenceParams, effective_window, smooth, with_setting
 from .tables import ALGO_LABEL, VARIANT_LABEL, VARIANT_ORDER, policy_label
 
 VARIANT_COLOR = {"traditional": "tab:red", "guidance_only": "tab:orange", "reward_only": "tab:green",
@@ -40,6 +47,14 @@ plt.rcParams.update({"figure.dpi": 110, "axes.grid": True, "grid.alpha": 0.3, "f
 def _variants(df: pl.DataFrame) -> list[str]:
     present = set(df["variant"].drop_nulls().unique().to_list())
     return [v for v in VARIANT_ORDER if v in present] + sorted(present - set(VARIANT_ORDER))
+
+
+def _settings(df: pl.DataFrame) -> list[str | None]:
+    """The settings present (plain ``paper`` first, as the tables)."""
+    return sorted(df["setting"].unique().to_list(), key=setting_order)
+
+
+SETTING_STYLE = ("-", "--", ":", "-.")  # line style per setting where a figure has several
 
 
 def _algos(df: pl.DataFrame) -> list[str]:
@@ -106,7 +121,9 @@ class _quiet:
 
 def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str, float, bool]], title: str,
                    params: ConvergenceParams, path: Path) -> Path:
+    train = with_setting(train)
     algos = _algos(train)
+    settings = _settings(train)
     window = common_window(train, params)
     fig, axes = plt.subplots(len(rows), len(algos), figsize=(6.0 * len(algos), 3.6 * len(rows)), squeeze=False,
                              sharex="col")
@@ -114,18 +131,24 @@ def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str
         a = train.filter(pl.col("algo") == algo)
         for i, (column, ylabel, scale, smoothed) in enumerate(rows):
             ax = axes[i][j]
-            for v in _variants(a):
-                c = group_curve(a.filter(pl.col("variant") == v), column, window, scale=scale, smoothed=smoothed)
-                if c is None:
-                    continue
-                x, m, lo, hi, n = c
-                color = VARIANT_COLOR.get(v)
-                ax.plot(x, m, color=color, lw=1.6, label=f"{VARIANT_LABEL.get(v, v)} (n={n})")
-                if lo is not None:
-                    ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
+            # one line per (setting, variant): runs of different settings are never averaged
+            for k, setting in enumerate(settings):
+                b = a.filter(pl.col("setting").eq_missing(setting))
+                for v in _variants(b):
+                    c = group_curve(b.filter(pl.col("variant") == v), column, window, scale=scale, smoothed=smoothed)
+                    if c is None:
+                        continue
+                    x, m, lo, hi, n = c
+                    color = VARIANT_COLOR.get(v)
+                    name = VARIANT_LABEL.get(v, v) + (f" ({setting or '?'})" if len(settings) > 1 else "")
+                    ax.plot(x, m, color=color, lw=1.6, ls=SETTING_STYLE[k % len(SETTING_STYLE)],
+                            label=f"{name} (n={n})")
+                    if lo is not None:
+                        ax.fill_between(x, lo, hi, color=color, alpha=0.2 if len(settings) == 1 else 0.12, lw=0)
             ax.set_ylabel(ylabel)
             if i == 0:
-                ax.set_title(f"{task} — {ALGO_LABEL.get(algo, algo)}")
+                where = f" ({settings[0]})" if len(settings) == 1 and settings[0] else ""
+                ax.set_title(f"{task}{where} — {ALGO_LABEL.get(algo, algo)}")
             if i == len(rows) - 1:
                 ax.set_xlabel("training episode")
             ax.legend(loc="best", fontsize=8)
@@ -166,10 +189,10 @@ def training_figures(episodes: pl.DataFrame, out: Path, params: ConvergenceParam
 
 
 def pick_scenario(eval_steps: pl.DataFrame) -> int | None:
-    """The smallest scenario every policy (task/algo/variant) of a task has recorded."""
+    """The smallest scenario every policy (task/setting/algo/variant) of a task has recorded."""
     if eval_steps.height == 0:
         return None
-    per = eval_steps.group_by("task", "algo", "variant").agg(pl.col("scenario").unique())
+    per = with_setting(eval_steps).group_by("task", "setting", "algo", "variant").agg(pl.col("scenario").unique())
     common = None
     for s in per["scenario"].to_list():
         common = set(s) if common is None else common & set(s)
@@ -180,7 +203,8 @@ def pick_scenario(eval_steps: pl.DataFrame) -> int | None:
 def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Path,
                  scenario: int | None = None, radius_by_run: dict[str, float] | None = None,
                  eval_task_by_run: dict[str, str] | None = None) -> list[Path]:
-    """Figure 9: x–y paths of one evaluation scenario, per task; panels algo × variant.
+    """Figure 9: x–y paths of one evaluation scenario, per task; panels (setting, algo) × variant
+    (one row per algorithm and training setting: settings are never mixed in one panel).
 
     Each panel shows the lowest-seed run of that policy which recorded the scenario.
     ``radius_by_run``: obstacle radius (m) of each run's evaluation scene;
@@ -191,20 +215,21 @@ def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Pat
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for (task,), t in eval_steps.group_by(["task"], maintain_order=True):
+    for (task,), t in with_setting(eval_steps).group_by(["task"], maintain_order=True):
         k = scenario if scenario is not None else pick_scenario(t)
         if k is None:
             continue
         t = t.filter(pl.col("scenario") == k)
         if t.height == 0:
             continue
-        algos, variants = _algos(t), _variants(t)
-        fig, axes = plt.subplots(len(algos), len(variants), figsize=(max(7.0, 4.2 * len(variants)), 4.0 * len(algos) + 1.0),
-                                 squeeze=False)
-        for i, algo in enumerate(algos):
+        settings, variants = _settings(t), _variants(t)
+        panel_rows = [(s, a) for s in settings for a in _algos(t.filter(pl.col("setting").eq_missing(s)))]
+        fig, axes = plt.subplots(len(panel_rows), len(variants),
+                                 figsize=(max(7.0, 4.2 * len(variants)), 4.0 * len(panel_rows) + 1.0), squeeze=False)
+        for i, (setting, algo) in enumerate(panel_rows):
             for j, v in enumerate(variants):
                 ax = axes[i][j]
-                p = t.filter((pl.col("algo") == algo) & (pl.col("variant") == v))
+                p = t.filter(pl.col("setting").eq_missing(setting) & (pl.col("algo") == algo) & (pl.col("variant") == v))
                 if p.height == 0:
                     ax.set_visible(False)
                     continue
@@ -220,7 +245,8 @@ def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Pat
                     e = ep.row(0, named=True)
                     outcome = ("success" if e["success"] else "collision" if e["collision"] else "timeout") + \
                         f", {e['length']} steps"
-                ax.set_title(f"{policy_label(algo, v)}, seed {seed}\n{outcome}", fontsize=9)
+                where = f" ({setting})" if len(settings) > 1 and setting else ""
+                ax.set_title(f"{policy_label(algo, v)}{where}, seed {seed}\n{outcome}", fontsize=9)
                 ax.set_xlabel("x (m)")
                 ax.set_ylabel("y (m)")
                 ax.set_aspect("equal", adjustable="datalim")
@@ -234,10 +260,13 @@ def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Pat
         rows = -(-len(labels) // ncol)
         fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8)
         ev = sorted({eval_task_by_run.get(r) or "?" for r in t["run"].unique().to_list()})
-        title = (f"Trained on {task}, evaluated on {'/'.join(ev)}: scenario {k}, paths in the x–y plane "
+        trained = f"{task} ({settings[0]})" if len(settings) == 1 and settings[0] else task
+        title = (f"Trained on {trained}, evaluated on {'/'.join(ev)}: scenario {k}, paths in the x–y plane "
                  f"(Figure 9); obstacle outline dashed at the start, solid at the end")
         fig.suptitle(textwrap.fill(title, width=int(12 * fig.get_figwidth())), fontsize=9)
-        fig.tight_layout(rect=(0, 0.035 * rows + 0.02, 1, 0.93))
+        # room for the legend and the title in inches (as a one-row figure has), however many rows
+        h = fig.get_figheight()
+        fig.tight_layout(rect=(0, (0.175 * rows + 0.1) / h, 1, 1 - 0.35 / h))
         path = out / f"fig9_paths_{_safe(task)}_scenario{k}.png"
         fig.savefig(path)
         plt.close(fig)

@@ -3,7 +3,13 @@
 
 ``load(["datasets"])`` -> :class:`Dataset` with frames ``steps``, ``episodes`` and
 ``metrics`` (one row per message) and ``runs`` (one row per run), each data row tagged with
-``run, task, algo, variant, seed, split, file_index`` from the run's config.
+``run, task, algo, variant, setting, seed, split, file_index`` from the run's config.
+
+* Setting: :func:`setting_of` names what a run was trained with (its reading and the
+  options it changed, e.g. ``paper``, ``reachable``, ``paper, between, extended obs``);
+  the statistics, tables and figures pool runs only within one setting. Runs of one
+  label trained otherwise in any other way get the label plus `` #<6 hex>``
+  (:func:`settings_of`), so they are never pooled.
 
 * Decoding: the JSON payloads of a topic are joined and parsed by ``pl.read_ndjson`` in one
   go with an explicit schema derived from ``dynarm.recording`` (stable dtypes; about 10x
@@ -30,6 +36,7 @@
 
 from __future__ import annotations
 
+import copy
 import glob
 import hashlib
 import io
@@ -40,7 +47,7 @@ import struct
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 import polars as pl
@@ -59,7 +66,9 @@ from dynarm.recording import (
     read_config,
     step_topic,
 )
-from dynarm.rundir import RunDirError, problems
+from dynarm.config import fill_later_keys
+from dynarm.readings import READINGS
+from dynarm.rundir import LATER_ALGO_KEYS, LATER_SETTINGS, RunDirError, problems
 from dynarm.rundir import read_config as read_run_config
 from dynarm.variants import variant_of
 
@@ -83,10 +92,15 @@ __all__ = [
     "flat_columns",
     "flatten",
     "read_export_csv",
+    "setting_of",
+    "settings_of",
+    "setting_hash",
+    "setting_order",
+    "SETTING_OPTIONS",
 ]
 
 TABLES = ("steps", "episodes", "metrics")
-RUN_COLUMNS = ("run", "task", "algo", "variant", "seed", "split", "file_index")
+RUN_COLUMNS = ("run", "task", "algo", "variant", "setting", "seed", "split", "file_index")
 # Bump when the decoding changes; the field tables' hash is part of the key too, so a
 # schema change in dynarm.recording rebuilds every cache without anyone remembering to bump.
 CACHE_VERSION = "2"
@@ -131,6 +145,127 @@ def polars_schema(table: str, *, arrays: bool = True) -> dict[str, pl.DataType]:
 
 
 # ----------------------------------------------------------------------------------------
+# a run's training setting
+
+# The options a setting's label names, in this order: (config key, its default, the label's
+# words for another value). A run at every default is labelled by its reading alone.
+SETTING_OPTIONS: tuple[tuple[str, object, Callable[[object], str]], ...] = (
+    ("task.obstacles.train_placement", "nominal", str),  # "between"
+    ("task.observation", "paper", lambda v: f"{v} obs"),  # "extended obs"
+    ("algo.critic_layer_norm", False, lambda v: "critic LN"),
+    ("train.updates_per_step", 1.0, lambda v: f"ups {v:g}"),  # "ups 0.5"
+)
+# Left out of the setting's hash: what does not change what a run learns, and what the
+# variant itself sets (improved and traditional runs of one setting share it).
+NOT_SETTING = (
+    "seed", "run_dir", "out_dir", "resume", "progress", "record", "device", "torch_threads",
+    # Compiled and eager step math agree to float32 rounding, not bit for bit
+    # (dynarm/task/kernels.py): the same training, so runs of either pool.
+    "compile",
+    # Bookkeeping: when a checkpoint is saved (restored exactly) and metrics are written;
+    # how many evaluation trials, and whether right after training (not what was trained).
+    "train.checkpoint_every", "train.metrics_every", "eval.trials", "eval.at_end",
+    # the variant's own switches (eval.task_config carries the run's execution switches)
+    "variant", "task.guidance", "task.adaptive_reward",
+    "eval.task_config.guidance", "eval.task_config.adaptive_reward",
+)
+# Named by the label instead (eval.task_config.observation mirrors task.observation).
+LABELLED = ("reading", "episodes", *(k for k, _, _ in SETTING_OPTIONS), "eval.task_config.observation")
+
+
+def _filled(c: dict) -> dict:
+    """A copy of a run config with the keys added after older runs were recorded set to the
+    values those runs had, as ``dynarm.rundir.read_config`` does (a config taken from an
+    MCAP file gets the same setting as its config.yaml)."""
+    c = copy.deepcopy(c) if isinstance(c, dict) else {}
+    for key, value in LATER_SETTINGS.items():
+        c.setdefault(key, value)
+    ev = c.get("eval")
+    for task in (c.get("task"), ev.get("task_config") if isinstance(ev, dict) else None):
+        if isinstance(task, dict):
+            fill_later_keys(task)
+    if isinstance(c.get("algo"), dict):
+        for key, value in LATER_ALGO_KEYS.items():
+            c["algo"].setdefault(key, value)
+    return c
+
+
+def _drop(c: dict, dotted: str) -> None:
+    *parents, leaf = dotted.split(".")
+    node = c
+    for part in parents:
+        node = node.get(part) if isinstance(node, dict) else None
+    if isinstance(node, dict):
+        node.pop(leaf, None)
+
+
+def _label(c: dict) -> str:
+    c = _filled(c)
+    words = [str(c.get("reading", "paper"))]
+    for key, default, say in SETTING_OPTIONS:
+        v = _get(c, key)
+        if v is not None and v != default:
+            words.append(say(v))
+    episodes, budget = c.get("episodes"), _get(c, "task.train_episodes")
+    if episodes is not None and budget is not None and episodes != budget:
+        words.append(f"{episodes} ep")
+    return ", ".join(words)
+
+
+def setting_hash(c: dict, *, labelled: bool = False) -> str:
+    """Six hex digits of what a run was trained with: its whole config but :data:`NOT_SETTING`
+    (seed, paths, execution details, the variant's switches) and, unless ``labelled``, the
+    keys its label names (:data:`LABELLED`). ``labelled=True`` hashes those too: one value for
+    every run trained alike, whatever its variant or seed."""
+    core = _filled(c)
+    for key in NOT_SETTING + (() if labelled else LABELLED):
+        _drop(core, key)
+    return hashlib.sha256(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:6]
+
+
+def _family(c: dict) -> tuple:
+    # runs of another task or algorithm differ in their configs anyway: they never share a setting
+    return (_get(c, "task.name"), _get(c, "algo.name"))
+
+
+def setting_of(c: dict, among: Iterable[dict] = ()) -> str:
+    """The training setting of a run config (as ``dynarm.rundir.read_config`` reads it): its
+    reading (``c["reading"]``, paper when absent), then each of :data:`SETTING_OPTIONS` that
+    differs from its default, then ``"<n> ep"`` when ``episodes`` is not the task's
+    ``train_episodes``; joined with ", " (``paper``, ``reachable``, ``paper, between,
+    extended obs``, ``paper, ups 0.5``). When a config of ``among`` (runs of the same task and
+    algorithm) has the same label but another :func:`setting_hash` — trained otherwise in a
+    way the label does not name, e.g. ``algo.actor_lr`` — the label ends in `` #<hash>``, so
+    the two are never pooled. Improved and traditional runs of one setting share it."""
+    label = _label(c)
+    mine, family = setting_hash(c), _family(c)
+    if any(_family(o) == family and _label(o) == label and setting_hash(o) != mine for o in among):
+        label += f" #{mine}"
+    return label
+
+
+def settings_of(configs: dict[str, dict]) -> dict[str, str]:
+    """:func:`setting_of` of each config (name -> config) among all of them."""
+    labels = {name: _label(c) for name, c in configs.items()}
+    hashes = {name: setting_hash(c) for name, c in configs.items()}
+    seen: dict[tuple, set[str]] = {}
+    for name, c in configs.items():
+        seen.setdefault((*_family(c), labels[name]), set()).add(hashes[name])
+    return {name: labels[name] + (f" #{hashes[name]}" if len(seen[(*_family(c), labels[name])]) > 1 else "")
+            for name, c in configs.items()}
+
+
+def setting_order(label: str | None) -> tuple:
+    """Sort key of a setting: by reading (paper first, in READINGS order), then the plain
+    reading before those changing options, then alphabetically; no setting last."""
+    if label is None:
+        return (len(READINGS) + 1, 0, "")
+    reading = label.split(",", 1)[0].split(" #", 1)[0]
+    rank = READINGS.index(reading) if reading in READINGS else len(READINGS)
+    return (rank, label.count(","), label)
+
+
+# ----------------------------------------------------------------------------------------
 # runs and their configs
 
 
@@ -148,6 +283,8 @@ class RunInfo:
     eval_task: str | None = None  # the task the evaluation split ran on (config eval.task)
     files: dict[str, list[Path]] = field(default_factory=dict)
     exported: bool = False  # an exported run (CSVs, see tools.export), not a dataset
+    # what it was trained with (setting_of); load() sets it among all the runs it loads
+    setting: str | None = None
 
     def row(self) -> dict:
         return {
@@ -155,6 +292,7 @@ class RunInfo:
             "task": self.task,
             "algo": self.algo,
             "variant": self.variant,
+            "setting": self.setting,
             "seed": self.seed,
             "eval_task": self.eval_task,
             "episodes_planned": self.episodes,
@@ -288,6 +426,7 @@ def read_run_info(path: Path) -> tuple[RunInfo, list[str]]:
         eval_task=_get(cfg, "eval.task") or _get(cfg, "task.name"),
         files=files,
         exported=is_export(path),
+        setting=setting_of(cfg),
     )
     return info, warns
 
@@ -617,6 +756,7 @@ def _tag(df: pl.DataFrame, info: RunInfo, split: str, index: int) -> pl.DataFram
         pl.lit(info.task, pl.String).alias("task"),
         pl.lit(info.algo, pl.String).alias("algo"),
         pl.lit(info.variant, pl.String).alias("variant"),
+        pl.lit(info.setting, pl.String).alias("setting"),
         pl.lit(info.seed, pl.Int64).alias("seed"),
         pl.lit(split, pl.String).alias("split"),
         pl.lit(index, pl.Int64).alias("file_index"),
@@ -662,6 +802,9 @@ def load(
         errors.extend(problems(d))  # a broken config.yaml or checkpoint (the data may still load)
         if not info.exported and not any(info.files.values()):
             errors.append(f"{d}: no MCAP recordings in {d / 'mcap'} (nor an exported run's train_episodes.csv)")
+    # a label shared by runs trained otherwise gets a hash (runs of either are never pooled)
+    for name, setting in settings_of({name: info.config for name, info in infos.items()}).items():
+        infos[name].setting = setting
 
     jobs = [(info, s, f) for info in infos.values() for s in splits for f in info.files.get(s, [])]
     parts: dict[str, list[pl.DataFrame]] = {t: [] for t in TABLES}
@@ -698,7 +841,8 @@ def load(
     for t in TABLES:
         frames[t] = pl.concat(parts[t], how="diagonal_relaxed") if parts.get(t) else _empty(t)
     runs = pl.DataFrame([i.row() for i in infos.values()]) if infos else pl.DataFrame(
-        schema={"run": pl.String, "task": pl.String, "algo": pl.String, "variant": pl.String, "seed": pl.Int64}
+        schema={"run": pl.String, "task": pl.String, "algo": pl.String, "variant": pl.String, "setting": pl.String,
+                "seed": pl.Int64}
     )
     return Dataset(runs, frames["steps"], frames["episodes"], frames["metrics"], infos, errors, warns)
 

@@ -1,6 +1,17 @@
 """Statistics of recorded runs: per-run evaluation metrics, convergence, and
 aggregates across seeds with rliable's methods.
 
+Runs pool only within one training setting: aggregates are per (task, setting, algorithm,
+variant) (:data:`GROUP`) and the probability of improvement compares improved with
+traditional runs of the same task, setting and algorithm. A run's setting
+(``tools.load.setting_of``) is its reading, then each option it changed from the default
+(``task.obstacles.train_placement``, ``task.observation``, ``algo.critic_layer_norm``,
+``train.updates_per_step``, ``episodes`` against the task's ``train_episodes``), joined with
+", " — e.g. ``paper``, ``reachable``, ``paper, between, extended obs``, ``paper, ups 0.5``.
+Runs whose label is the same but that were trained otherwise in any other way (a hash of
+the config without seed, paths, execution details and the variant's own switches) get
+the label plus `` #<6 hex>``, so they are never pooled either.
+
 rliable (Agarwal et al. 2021) is not a dependency: it pulls pandas, seaborn and arch for
 three short computations, which are written here with numpy/scipy, tested against hand
 computed values and cross-checked against rliable itself (``tests/test_stats_rliable.py``,
@@ -47,9 +58,14 @@ import scipy.stats
 import torch
 
 from dynarm.arm import ee_position, forward_kinematics
-from .load import TRIAL_METRICS
+from .load import TRIAL_METRICS, setting_order
 
-GROUP = ("task", "algo", "variant")
+GROUP = ("task", "setting", "algo", "variant")
+
+
+def with_setting(per_run: pl.DataFrame) -> pl.DataFrame:
+    """``per_run`` with a ``setting`` column (null where a hand-built frame has none)."""
+    return per_run if "setting" in per_run.columns else per_run.with_columns(pl.lit(None, pl.String).alias("setting"))
 
 # ----------------------------------------------------------------------------------------
 # small statistics
@@ -294,8 +310,8 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
     for name, info in ds.infos.items():
         e = ev.filter(pl.col("run") == name)
         n = e.height
-        row: dict = {"run": name, "task": info.task, "algo": info.algo, "variant": info.variant, "seed": info.seed,
-                     "eval_task": info.eval_task, "n_trials": n}
+        row: dict = {"run": name, "task": info.task, "setting": info.setting, "algo": info.algo,
+                     "variant": info.variant, "seed": info.seed, "eval_task": info.eval_task, "n_trials": n}
         if n:
             k = int(e["success"].sum())
             lo, hi = wilson_interval(k, n)
@@ -350,8 +366,8 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
             )
         rows.append(row)
     schema = {
-        "run": pl.String, "task": pl.String, "algo": pl.String, "variant": pl.String, "seed": pl.Int64,
-        "eval_task": pl.String, "n_trials": pl.Int64, "success_pct": pl.Float64, "success_ci_lo": pl.Float64, "success_ci_hi": pl.Float64,
+        "run": pl.String, "task": pl.String, "setting": pl.String, "algo": pl.String, "variant": pl.String,
+        "seed": pl.Int64, "eval_task": pl.String, "n_trials": pl.Int64, "success_pct": pl.Float64, "success_ci_lo": pl.Float64, "success_ci_hi": pl.Float64,
         "return_mean": pl.Float64, "return_var": pl.Float64, "steps_mean": pl.Float64, "steps_var": pl.Float64,
         "return_success_mean": pl.Float64, "return_success_var": pl.Float64, "steps_success_mean": pl.Float64,
         "steps_success_var": pl.Float64, "collision_pct": pl.Float64, "timeout_pct": pl.Float64,
@@ -361,7 +377,7 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
         "train_success_pct_final": pl.Float64,
     }
     df = pl.DataFrame(rows, schema=schema) if rows else pl.DataFrame(schema=schema)
-    return df.sort(["task", "algo", "variant", "seed"], nulls_last=True), notes
+    return df.sort(["task", "setting", "algo", "variant", "seed"], nulls_last=True), notes
 
 
 # Metrics aggregated across seeds; True = higher is better (for probability of improvement).
@@ -383,58 +399,68 @@ POI_METRICS = ("success_pct", "return_mean", "steps_mean", "convergence_episode"
 
 def aggregate(per_run: pl.DataFrame, *, reps: int = 2000, seed: int = 0,
               metrics: Sequence[str] = tuple(AGG_METRICS)) -> pl.DataFrame:
-    """Across seeds of each task/algo/variant: n, mean, 95 % bootstrap CI of the mean, IQM.
+    """Across seeds of each task/setting/algo/variant (:data:`GROUP`): n, mean, 95 % bootstrap
+    CI of the mean, IQM.
 
     Runs missing a metric (no evaluation; not converged) are left out of that metric's n.
     """
     rows = []
-    for (task, algo, variant), g in per_run.group_by(GROUP, maintain_order=True):
+    for (task, setting, algo, variant), g in with_setting(per_run).group_by(GROUP, maintain_order=True):
         for m in metrics:
             if m not in g.columns:
                 continue
             x = g[m].cast(pl.Float64).drop_nulls().drop_nans().to_numpy()
             if x.size == 0:
                 continue
-            point, lo, hi = stratified_bootstrap_ci(x, "mean", reps=reps, rng=_rng_for(seed, task, algo, variant, m))
-            rows.append({"task": task, "algo": algo, "variant": variant, "metric": m, "n": int(x.size),
-                         "mean": point, "ci_lo": lo, "ci_hi": hi, "iqm": iqm(x)})
-    schema = {"task": pl.String, "algo": pl.String, "variant": pl.String, "metric": pl.String, "n": pl.Int64,
+            point, lo, hi = stratified_bootstrap_ci(x, "mean", reps=reps,
+                                                    rng=_rng_for(seed, task, setting, algo, variant, m))
+            rows.append({"task": task, "setting": setting, "algo": algo, "variant": variant, "metric": m,
+                         "n": int(x.size), "mean": point, "ci_lo": lo, "ci_hi": hi, "iqm": iqm(x)})
+    schema = {"task": pl.String, "setting": pl.String, "algo": pl.String, "variant": pl.String, "metric": pl.String,
+              "n": pl.Int64,
               "mean": pl.Float64, "ci_lo": pl.Float64, "ci_hi": pl.Float64, "iqm": pl.Float64}
     return pl.DataFrame(rows, schema=schema) if rows else pl.DataFrame(schema=schema)
 
 
 def improvement(per_run: pl.DataFrame, *, better: str = "improved", worse: str = "traditional",
                 reps: int = 2000, seed: int = 0, metrics: Sequence[str] = POI_METRICS) -> pl.DataFrame:
-    """Probability that ``better`` beats ``worse`` (per task/algo, and per algo over all
-    tasks as strata), on each metric; for lower-is-better metrics "beats" means lower."""
+    """Probability that ``better`` beats ``worse`` (per task/setting/algo, and per setting and
+    algo over all tasks as strata), on each metric; for lower-is-better metrics "beats" means
+    lower. Runs are paired only within one setting: never a run of one setting against one of
+    another."""
     rows = []
+    per_run = with_setting(per_run)
     present = set(per_run["algo"].drop_nulls().to_list())
     algos = [a for a in ("sac", "ddpg") if a in present] + sorted(present - {"sac", "ddpg"})
     for algo in algos:
         a = per_run.filter(pl.col("algo") == algo)
-        tasks = a["task"].drop_nulls().unique().sort().to_list()
-        for m in metrics:
-            if m not in a.columns:
-                continue
-            sign = 1.0 if AGG_METRICS.get(m, True) else -1.0
-            xs, ys, used = [], [], []
-            for task in tasks:
-                def scores(v):
-                    s = a.filter((pl.col("task") == task) & (pl.col("variant") == v))[m]
-                    return sign * s.cast(pl.Float64).drop_nulls().drop_nans().to_numpy()
-                x, y = scores(better), scores(worse)
-                if x.size and y.size:
-                    p, lo, hi = probability_of_improvement([x], [y], reps=reps, rng=_rng_for(seed, task, algo, m, "poi"))
-                    rows.append({"task": task, "algo": algo, "metric": m, "n_better": x.size, "n_worse": y.size,
+        for setting in sorted(a["setting"].unique().to_list(), key=setting_order):
+            b = a.filter(pl.col("setting").eq_missing(setting))
+            tasks = b["task"].drop_nulls().unique().sort().to_list()
+            for m in metrics:
+                if m not in b.columns:
+                    continue
+                sign = 1.0 if AGG_METRICS.get(m, True) else -1.0
+                xs, ys, used = [], [], []
+                for task in tasks:
+                    def scores(v):
+                        s = b.filter((pl.col("task") == task) & (pl.col("variant") == v))[m]
+                        return sign * s.cast(pl.Float64).drop_nulls().drop_nans().to_numpy()
+                    x, y = scores(better), scores(worse)
+                    if x.size and y.size:
+                        p, lo, hi = probability_of_improvement([x], [y], reps=reps,
+                                                               rng=_rng_for(seed, task, setting, algo, m, "poi"))
+                        rows.append({"task": task, "setting": setting, "algo": algo, "metric": m, "n_better": x.size,
+                                     "n_worse": y.size, "p_improvement": p, "ci_lo": lo, "ci_hi": hi})
+                        xs.append(x)
+                        ys.append(y)
+                        used.append(task)
+                if len(used) > 1:
+                    p, lo, hi = probability_of_improvement(xs, ys, reps=reps,
+                                                           rng=_rng_for(seed, "all", setting, algo, m, "poi"))
+                    rows.append({"task": "all (" + ", ".join(used) + ")", "setting": setting, "algo": algo, "metric": m,
+                                 "n_better": sum(map(len, xs)), "n_worse": sum(map(len, ys)),
                                  "p_improvement": p, "ci_lo": lo, "ci_hi": hi})
-                    xs.append(x)
-                    ys.append(y)
-                    used.append(task)
-            if len(used) > 1:
-                p, lo, hi = probability_of_improvement(xs, ys, reps=reps, rng=_rng_for(seed, "all", algo, m, "poi"))
-                rows.append({"task": "all (" + ", ".join(used) + ")", "algo": algo, "metric": m,
-                             "n_better": sum(map(len, xs)), "n_worse": sum(map(len, ys)),
-                             "p_improvement": p, "ci_lo": lo, "ci_hi": hi})
-    schema = {"task": pl.String, "algo": pl.String, "metric": pl.String, "n_better": pl.Int64, "n_worse": pl.Int64,
-              "p_improvement": pl.Float64, "ci_lo": pl.Float64, "ci_hi": pl.Float64}
+    schema = {"task": pl.String, "setting": pl.String, "algo": pl.String, "metric": pl.String, "n_better": pl.Int64,
+              "n_worse": pl.Int64, "p_improvement": pl.Float64, "ci_lo": pl.Float64, "ci_hi": pl.Float64}
     return pl.DataFrame(rows, schema=schema) if rows else pl.DataFrame(schema=schema)

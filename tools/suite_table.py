@@ -1,7 +1,14 @@
 """The suite's summary across runs: every run's results on every set of the evaluation suite
 (``<run>/suite/<set>.json``, written by ``python -m dynarm.evaluate <run> --suite``), one
-row per run, then per policy (task, reading, algorithm, variant) over its seeds, with the
-no-training baselines of the same sets beside them."""
+row per run, then per policy (task, training setting, algorithm, variant) over its seeds,
+with the no-training baselines of the same sets beside them.
+
+Runs pool only within one training setting, ``tools.load.setting_of`` as in every other
+table: the reading, then each option changed from its default (``paper``, ``reachable``,
+``paper, between, extended obs``, ``paper, ups 0.5``), plus `` #<6 hex>`` where runs of one
+label were trained otherwise in another way. The per-run table also gives each run's
+protocol: six hex digits of everything it was trained with but its seed, paths and the
+variant's own switches (improved and traditional runs of one setting share it)."""
 
 from __future__ import annotations
 
@@ -10,11 +17,15 @@ from pathlib import Path
 
 import polars as pl
 
-from dynarm.readings import READINGS
+from dynarm.rundir import RunDirError, read_config
+
+from .load import find_runs, setting_hash, setting_order, settings_of
+from .tables import VARIANT_ORDER
 
 ROW_KEYS = ("success_pct", "collision_pct", "timeout_pct", "avg_reward", "avg_steps", "avg_reward_success",
             "avg_steps_success")
 BASELINE_NAMES = {"random": "Random", "ik": "IK alone", "potential_field": "Potential field"}
+ALGO_ORDER = {"sac": 0, "ddpg": 1}
 
 
 def _run_dirs(roots: list[str]) -> list[Path]:
@@ -26,16 +37,34 @@ def _run_dirs(roots: list[str]) -> list[Path]:
     return sorted(found)
 
 
+def _config(run: Path) -> dict:
+    """A run's config as the analysis reads it (keys added later filled in); else the YAML as
+    it is (a config that does not name a whole run); {} if unreadable."""
+    try:
+        return read_config(run)
+    except RunDirError:
+        import yaml
+
+        try:
+            c = yaml.safe_load((run / "config.yaml").read_text())
+        except (OSError, yaml.YAMLError, UnicodeDecodeError):
+            return {}
+        return c if isinstance(c, dict) else {}
+
+
 def collect(roots: list[str]) -> pl.DataFrame:
     """One row per (run, set)."""
-    import yaml
-
+    suite_runs = _run_dirs(roots)
+    # The setting of each run among every run under roots (as tools.load labels them), so a
+    # run's setting here is the one it has in the other tables.
+    others, _ = find_runs(roots)
+    configs = {str(r.resolve()): _config(r) for r in {*suite_runs, *others}}
+    setting = settings_of(configs)
     rows = []
-    for run in _run_dirs(roots):
-        cfg_path = run / "config.yaml"
-        c = yaml.safe_load(cfg_path.read_text()) if cfg_path.is_file() else {}
-        c = c if isinstance(c, dict) else {}
-        tags = {"run": run.name, "protocol": protocol(c), "task": (c.get("task") or {}).get("name"), "reading": c.get("reading", "paper"),
+    for run in suite_runs:
+        c = configs[str(run.resolve())]
+        tags = {"run": run.name, "setting": setting[str(run.resolve())], "protocol": protocol(c),
+                "task": (c.get("task") or {}).get("name"), "reading": c.get("reading", "paper"),
                 "algo": (c.get("algo") or {}).get("name"), "variant": c.get("variant"), "seed": c.get("seed"),
                 "observation": (c.get("task") or {}).get("observation", "paper")}
         for p in sorted((run / "suite").glob("*.json")):
@@ -43,19 +72,17 @@ def collect(roots: list[str]) -> pl.DataFrame:
             lo, hi = r["success_ci"]
             rows.append({**tags, "set": p.stem, "hash": r["set"]["hash"], "trials": r["trials"],
                          **{k: r[k] for k in ROW_KEYS}, "success_lo": lo, "success_hi": hi})
-    schema = {"run": pl.Utf8, "protocol": pl.Utf8, "task": pl.Utf8, "reading": pl.Utf8, "algo": pl.Utf8, "variant": pl.Utf8,
+    schema = {"run": pl.Utf8, "setting": pl.Utf8, "protocol": pl.Utf8, "task": pl.Utf8, "reading": pl.Utf8, "algo": pl.Utf8, "variant": pl.Utf8,
               "seed": pl.Int64, "observation": pl.Utf8, "set": pl.Utf8, "hash": pl.Utf8, "trials": pl.Int64,
               **{k: pl.Float64 for k in ROW_KEYS}, "success_lo": pl.Float64, "success_hi": pl.Float64}
     return pl.DataFrame(rows, schema=schema)
 
 
 def protocol(c: dict) -> str:
-    """Six hex digits of what a run was trained with, its seed and paths left out: runs of one
-    policy label but another protocol (say ``train.updates_per_step``) are never pooled."""
-    import hashlib
-
-    core = {k: c.get(k) for k in ("task", "algo", "train", "episodes", "reading", "compile")}
-    return hashlib.sha256(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:6]
+    """Six hex digits of what a run was trained with, its seed, paths and the variant's own
+    switches left out (``tools.load.setting_hash`` with the labelled options in): the same for
+    improved and traditional runs of one setting. Pooling goes by the setting, not by this."""
+    return setting_hash(c, labelled=True)
 
 
 def _cell(v, digits=1) -> str:
@@ -68,30 +95,37 @@ def suite_summary(df: pl.DataFrame, baselines: dict) -> str:
     sets = [s for s in _set_order(df, baselines)]
     lines = ["# The evaluation suite across runs", "",
              "Success % per set (500 seeded trials each unless said). Baselines need no training; "
-             "policies: mean over seeds [min–max] (n seeds); runs are pooled only when trained alike (the protocol "
-             "hash covers task, reading, algorithm, training settings and budget).", "",
+             "policies: mean over seeds [min–max] (n seeds) of one task, training setting, algorithm and variant; "
+             "runs are pooled only within one setting: the reading, then each option changed from its default "
+             "(obstacle train placement, observation, critic LN, ups = updates per env step, episodes when not the "
+             "task's budget), with #<hash> where runs of one label were trained otherwise in another way.", "",
              "| Policy | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
     for key, label in BASELINE_NAMES.items():
         cells = [_cell(baselines[s]["controllers"][key]["success_pct"]) if s in baselines else "–" for s in sets]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     if df.height:
-        group = ["task", "reading", "algo", "variant", "observation", "protocol"]
-        reading_order = {r: i for i, r in enumerate(READINGS)}
-        for keys, g in sorted(df.group_by(group), key=lambda kv: (str(kv[0][0]), reading_order.get(kv[0][1], 9),
-                                                                    str(kv[0][2]), str(kv[0][3]), str(kv[0][4]))):
-            task, reading, algo, variant, obs, proto = keys
+        group = ["task", "setting", "algo", "variant"]  # (the observation is part of the setting)
+        variant_order = {v: i for i, v in enumerate(VARIANT_ORDER)}
+
+        def order(task, setting, algo, variant):
+            return (str(task), setting_order(setting), ALGO_ORDER.get(algo, 9), str(algo),
+                    variant_order.get(variant, 9), str(variant))
+
+        for keys, g in sorted(df.group_by(group), key=lambda kv: order(*kv[0])):
+            task, setting, algo, variant = keys
             cells = []
             for s in sets:
                 v = g.filter(pl.col("set") == s)["success_pct"]
                 cells.append("–" if v.len() == 0 else f"{v.mean():.1f} [{v.min():.1f}–{v.max():.1f}] ({v.len()})")
-            obs_note = "" if obs == "paper" else f", {obs} obs."
-            lines.append(f"| {task} {reading} {algo} {variant}{obs_note} (protocol {proto}) | " + " | ".join(cells) + " |")
+            lines.append(f"| {task} ({setting}) {algo} {variant} | " + " | ".join(cells) + " |")
         lines += ["", "## Per run", "", "Success % [Wilson 95 %] · collision % · timeout %; "
                   "steps over all trials / over successes.", "",
-                  "| Run | Protocol | Set | Success % | Collision % | Timeout % | Avg reward | Avg steps | Avg reward (succ.) "
-                  "| Avg steps (succ.) |", "|---|---|---|---|---|---|---|---|---|---|"]
-        for r in df.sort(["task", "reading", "algo", "variant", "seed", "set"]).iter_rows(named=True):
-            lines.append(f"| {r['run']} | {r['protocol']} | {r['set']} | {r['success_pct']:.1f} [{r['success_lo']:.1f}, {r['success_hi']:.1f}] "
+                  "| Run | Setting | Protocol | Set | Success % | Collision % | Timeout % | Avg reward | Avg steps "
+                  "| Avg reward (succ.) | Avg steps (succ.) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        per_run = sorted(df.iter_rows(named=True), key=lambda r: (*order(r["task"], r["setting"], r["algo"], r["variant"]),
+                                                                  r["seed"] if r["seed"] is not None else -1, r["set"]))
+        for r in per_run:
+            lines.append(f"| {r['run']} | {r['setting']} | {r['protocol']} | {r['set']} | {r['success_pct']:.1f} [{r['success_lo']:.1f}, {r['success_hi']:.1f}] "
                          f"| {r['collision_pct']:.1f} | {r['timeout_pct']:.1f} | {_cell(r['avg_reward'], 2)} | "
                          f"{_cell(r['avg_steps'])} | {_cell(r['avg_reward_success'], 2)} | {_cell(r['avg_steps_success'])} |")
     return "\n".join(lines) + "\n"

@@ -3,10 +3,20 @@
 * ``table3``: laid out like the paper's Table 3 (one row per policy), our value beside the
   paper's for every column; ours is the mean over seeds (CIs are in ``aggregate``).
 * ``runs``: every statistic of every run.
-* ``aggregate``: across seeds of each task/algo/variant: n, mean, 95 % stratified-bootstrap
-  CI, IQM, per metric.
-* ``improvement``: probability of improvement of improved over traditional.
+* ``aggregate``: across seeds of each task/setting/algo/variant: n, mean, 95 %
+  stratified-bootstrap CI, IQM, per metric.
+* ``improvement``: probability of improvement of improved over traditional, within one
+  task, setting and algorithm.
 
+Runs pool only within one training setting, shown in a "Setting" column of every table and
+ordered task, setting (the paper reading at its defaults, ``paper``, first), algorithm,
+variant. The label (``tools.load.setting_of``) is the run's reading, then each option it
+changed from the default, in this order: ``task.obstacles.train_placement`` (e.g.
+``between``), ``task.observation`` (``extended obs``), ``algo.critic_layer_norm``
+(``critic LN``), ``train.updates_per_step`` (``ups 0.5``), ``episodes`` when not the task's
+``train_episodes`` (``4000 ep``); joined with ", ". Runs of one label trained otherwise in
+any other way (a hash of the config without seed, paths, execution details and the
+variant's own switches) get the label plus `` #<6 hex>`` and are not pooled either.
 """
 
 from __future__ import annotations
@@ -16,7 +26,8 @@ from pathlib import Path
 
 import polars as pl
 
-from .stats import AGG_METRICS, ConvergenceParams
+from .load import setting_order
+from .stats import AGG_METRICS, ConvergenceParams, with_setting
 
 # Paper Table 3 (DynArmEnv2, 500 trials):
 # success %, average reward, reward variance, average steps, step variance.
@@ -72,29 +83,43 @@ METRIC_LABEL = {
 }
 
 
+SETTING_NOTE = (
+    "Setting: what the runs were trained with, and runs are pooled only within one: the reading, then each option "
+    "changed from its default (obstacle train placement, observation, critic LN = critic layer norm, ups = updates "
+    "per env step, episodes when not the task's budget); a label shared by runs trained otherwise in another way "
+    "ends in #<hash of that training config>."
+)
+
+
 def policy_label(algo: str | None, variant: str | None) -> str:
     return f"{VARIANT_LABEL.get(variant or '', variant or '?')} {ALGO_LABEL.get(algo or '', algo or '?')}"
 
 
 def _order(df: pl.DataFrame) -> pl.DataFrame:
-    """Sort rows task, algo (SAC first), variant (paper order)."""
+    """Sort rows task, setting (plain ``paper`` first, see tools.load.setting_order), algo
+    (SAC first), variant (paper order)."""
     if df.height == 0:
         return df
+    df = with_setting(df)
+    labels = sorted({s for s in df["setting"].to_list() if s is not None}, key=setting_order)
     return (
         df.with_columns(
+            pl.col("setting").replace_strict({s: i for i, s in enumerate(labels)}, default=len(labels),
+                                             return_dtype=pl.Int64).alias("_s"),
             pl.col("algo").replace_strict({"sac": 0, "ddpg": 1}, default=2, return_dtype=pl.Int64).alias("_a"),
             pl.col("variant").replace_strict({v: i for i, v in enumerate(VARIANT_ORDER)}, default=9,
                                              return_dtype=pl.Int64).alias("_v"),
         )
-        .sort(["task", "_a", "algo", "_v", "variant"], descending=[True, False, False, False, False], nulls_last=True)
-        .drop("_a", "_v")
+        .sort(["task", "_s", "_a", "algo", "_v", "variant"], descending=[True, False, False, False, False, False],
+              nulls_last=True)
+        .drop("_s", "_a", "_v")
     )
 
 
 def table3(per_run: pl.DataFrame, params: ConvergenceParams) -> pl.DataFrame:
     """Paper-Table-3 layout, ours (mean over seeds) beside the paper's numbers."""
     metrics = [c for c, _, _ in TABLE3_COLUMNS + TABLE3_SUCCESS_COLUMNS] + ["convergence_episode"]
-    g = per_run.group_by("task", "eval_task", "algo", "variant").agg(
+    g = with_setting(per_run).group_by("task", "eval_task", "setting", "algo", "variant").agg(
         pl.len().alias("n_seeds"),
         (pl.col("n_trials") > 0).sum().alias("n_evaluated"),
         pl.col("n_trials").filter(pl.col("n_trials") > 0).min().alias("trials_min"),
@@ -109,7 +134,8 @@ def table3(per_run: pl.DataFrame, params: ConvergenceParams) -> pl.DataFrame:
         # evaluated there (the training task is a column of its own, so a policy trained on
         # Env1 and evaluated on Env2 is visibly not the paper's setting).
         paper = PAPER_TABLE3.get((r["algo"], r["variant"])) if r["eval_task"] == PAPER_TASK else None
-        row = {"task": r["task"], "eval_task": r["eval_task"], "policy": policy_label(r["algo"], r["variant"]),
+        row = {"task": r["task"], "setting": r["setting"], "eval_task": r["eval_task"],
+               "policy": policy_label(r["algo"], r["variant"]),
                "algo": r["algo"], "variant": r["variant"], "n_seeds": r["n_seeds"], "n_evaluated": r["n_evaluated"],
                "trials_min": r["trials_min"], "trials_max": r["trials_max"]}
         for i, (c, _, _) in enumerate(TABLE3_COLUMNS):
@@ -123,7 +149,7 @@ def table3(per_run: pl.DataFrame, params: ConvergenceParams) -> pl.DataFrame:
         row["conv_window"] = r["conv_window"]
         row["conv_band_frac"] = params.band
         rows.append(row)
-    schema = {"task": pl.String, "eval_task": pl.String, "policy": pl.String, "algo": pl.String,
+    schema = {"task": pl.String, "setting": pl.String, "eval_task": pl.String, "policy": pl.String, "algo": pl.String,
               "variant": pl.String, "n_seeds": pl.Int64, "n_evaluated": pl.Int64, "trials_min": pl.Int64,
               "trials_max": pl.Int64}
     for c, _, _ in TABLE3_COLUMNS:
@@ -162,7 +188,8 @@ def markdown(df: pl.DataFrame) -> str:
 
 
 def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
-    cols: dict[str, list[str]] = {"Trained on": [], "Evaluated on": [], "Policy": [], "Seeds": [], "Trials": []}
+    cols: dict[str, list[str]] = {"Trained on": [], "Setting": [], "Evaluated on": [], "Policy": [], "Seeds": [],
+                                  "Trials": []}
     for _, label, _ in TABLE3_COLUMNS:
         cols[label] = []
         cols[label + " (paper)"] = []
@@ -172,6 +199,7 @@ def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
     cols["Convergence ep. (paper)"] = []
     for r in t3.iter_rows(named=True):
         cols["Trained on"].append(r["task"] or "?")
+        cols["Setting"].append(r["setting"] or "–")
         cols["Evaluated on"].append(r["eval_task"] or "?")
         cols["Policy"].append(r["policy"])
         cols["Seeds"].append(f"{r['n_evaluated']}/{r['n_seeds']}")
@@ -202,6 +230,8 @@ def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
         "evaluated on DynArmEnv2, 500 trials), shown beside every row evaluated on DynArmEnv2; convergence "
         "from the paper's §4.2 (read off its Figure 7) for the training task.",
         "",
+        SETTING_NOTE,
+        "",
         params.describe(windows[0] if len(windows) == 1 else None)
         + (f" Windows used: {', '.join(map(str, windows))}." if len(windows) > 1 else ""),
         "",
@@ -210,7 +240,7 @@ def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
 
 def runs_markdown(per_run: pl.DataFrame, params: ConvergenceParams) -> str:
     spec = [
-        ("run", "Run", None), ("seed", "Seed", None), ("n_trials", "Trials", None),
+        ("run", "Run", None), ("setting", "Setting", None), ("seed", "Seed", None), ("n_trials", "Trials", None),
         ("success_pct", "Success %", 2), ("success_ci", "Wilson 95 %", None),
         ("return_mean", "Avg reward", 3), ("return_var", "Reward var", 3),
         ("steps_mean", "Avg steps", 2), ("steps_var", "Step var", 2),
@@ -241,6 +271,8 @@ def runs_markdown(per_run: pl.DataFrame, params: ConvergenceParams) -> str:
         "mean over trials with ≥ 3 steps. Min clearance: smallest d_obs over all trials. Wilson: 95 % score "
         "interval on the success rate. Variances: population (ddof = 0, as eval/results.json).",
         "",
+        SETTING_NOTE,
+        "",
         params.describe(),
         "",
     ])
@@ -248,12 +280,14 @@ def runs_markdown(per_run: pl.DataFrame, params: ConvergenceParams) -> str:
 
 def aggregate_markdown(agg: pl.DataFrame, params: ConvergenceParams, reps: int) -> str:
     metrics = [m for m in METRIC_LABEL if m in set(agg["metric"].to_list())] if agg.height else []
-    cols: dict[str, list[str]] = {"Task": [], "Policy": [], "Metric": [], "n": [], "Mean [95 % CI]": [], "IQM": []}
-    for key, _ in _order(agg.select("task", "algo", "variant").unique()).group_by(
-            ["task", "algo", "variant"], maintain_order=True):
-        task, algo, variant = key
-        g = agg.filter((pl.col("task").eq_missing(task)) & (pl.col("algo").eq_missing(algo))
-                       & (pl.col("variant").eq_missing(variant)))
+    cols: dict[str, list[str]] = {"Task": [], "Setting": [], "Policy": [], "Metric": [], "n": [],
+                                  "Mean [95 % CI]": [], "IQM": []}
+    agg = with_setting(agg)
+    for key, _ in _order(agg.select("task", "setting", "algo", "variant").unique()).group_by(
+            ["task", "setting", "algo", "variant"], maintain_order=True):
+        task, setting, algo, variant = key
+        g = agg.filter((pl.col("task").eq_missing(task)) & (pl.col("setting").eq_missing(setting))
+                       & (pl.col("algo").eq_missing(algo)) & (pl.col("variant").eq_missing(variant)))
         for m in metrics:
             r = g.filter(pl.col("metric") == m)
             if r.height == 0:
@@ -262,6 +296,7 @@ def aggregate_markdown(agg: pl.DataFrame, params: ConvergenceParams, reps: int) 
             d = 0 if m == "convergence_episode" else (1 if m == "jerk_ms" else 3)
             ci = "" if r["ci_lo"] is None or math.isnan(r["ci_lo"]) else f" [{fmt(r['ci_lo'], d)}, {fmt(r['ci_hi'], d)}]"
             cols["Task"].append(task or "?")
+            cols["Setting"].append(setting or "–")
             cols["Policy"].append(policy_label(algo, variant))
             cols["Metric"].append(METRIC_LABEL.get(m, m))
             cols["n"].append(str(r["n"]))
@@ -278,31 +313,39 @@ def aggregate_markdown(agg: pl.DataFrame, params: ConvergenceParams, reps: int) 
         "interquartile mean over seeds (scipy trim_mean, 25 % cut each side). rliable's methods, "
         "reimplemented in tools/stats.py.",
         "",
+        SETTING_NOTE,
+        "",
         params.describe(),
         "",
     ])
 
 
 def improvement_markdown(poi: pl.DataFrame, params: ConvergenceParams, reps: int) -> str:
-    cols: dict[str, list[str]] = {"Task": [], "Algorithm": [], "Metric": [], "n (improved / traditional)": [],
-                                  "P(improved better) [95 % CI]": []}
-    for r in poi.iter_rows(named=True):
+    cols: dict[str, list[str]] = {"Task": [], "Setting": [], "Algorithm": [], "Metric": [],
+                                  "n (improved / traditional)": [], "P(improved better) [95 % CI]": []}
+    for r in with_setting(poi).iter_rows(named=True):
         ci = "" if r["ci_lo"] is None or math.isnan(r["ci_lo"]) else f" [{r['ci_lo']:.2f}, {r['ci_hi']:.2f}]"
         cols["Task"].append(r["task"])
+        cols["Setting"].append(r["setting"] or "–")
         cols["Algorithm"].append(ALGO_LABEL.get(r["algo"], r["algo"]))
         lower = not AGG_METRICS.get(r["metric"], True)
         cols["Metric"].append(METRIC_LABEL.get(r["metric"], r["metric"]) + (" (lower is better)" if lower else ""))
         cols["n (improved / traditional)"].append(f"{r['n_better']} / {r['n_worse']}")
         cols["P(improved better) [95 % CI]"].append(f"{r['p_improvement']:.2f}{ci}")
-    body = markdown(pl.DataFrame(cols)) if poi.height else "_no metric has values for both the improved and the traditional variant (of the same task and algorithm)_"
+    body = markdown(pl.DataFrame(cols)) if poi.height else ("_no metric has values for both the improved and the "
+                                                             "traditional variant (of the same task, setting and "
+                                                             "algorithm)_")
     return "\n".join([
         "# Probability of improvement (improved over traditional)",
         "",
         body,
         "",
         "P(X > Y) over per-seed scores = Mann–Whitney U / (m·n), ties counting ½ (for lower-is-better "
-        "metrics, P(X < Y)); 'all' rows average over tasks. 95 % percentile bootstrap CI "
-        f"({reps} resamples, the seeds of each variant resampled independently within each task).",
+        "metrics, P(X < Y)); 'all' rows average over the tasks of one setting. 95 % percentile bootstrap CI "
+        f"({reps} resamples, the seeds of each variant resampled independently within each task). Improved runs "
+        "are compared only with traditional runs of the same task, setting and algorithm.",
+        "",
+        SETTING_NOTE,
         "",
         params.describe(),
         "",
