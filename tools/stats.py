@@ -363,6 +363,9 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
                 conv_band_frac=params.band,
                 conv_band=c["band"],
                 train_success_pct_final=100.0 * float(tc["success"].tail(c["window"]).mean()),
+                # compute: env steps taken and the trainer's wall clock (which resume carries on)
+                train_env_steps=int(tc["length"].sum()),
+                train_hours=float(tc["wall_time"].max()) / 3600.0 if tc["wall_time"].null_count() < tc.height else None,
             )
         rows.append(row)
     schema = {
@@ -374,7 +377,7 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
         "path_length_m": pl.Float64, "jerk_ms": pl.Float64, "clearance_min_m": pl.Float64,
         "clearance_mean_min_m": pl.Float64, "train_episodes": pl.Int64, "convergence_episode": pl.Int64,
         "final_return": pl.Float64, "conv_window": pl.Int64, "conv_band_frac": pl.Float64, "conv_band": pl.Float64,
-        "train_success_pct_final": pl.Float64,
+        "train_success_pct_final": pl.Float64, "train_env_steps": pl.Int64, "train_hours": pl.Float64,
     }
     df = pl.DataFrame(rows, schema=schema) if rows else pl.DataFrame(schema=schema)
     return df.sort(["task", "setting", "algo", "variant", "seed"], nulls_last=True), notes

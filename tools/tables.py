@@ -238,6 +238,14 @@ def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
     ])
 
 
+def _compute_total(per_run: pl.DataFrame) -> str:
+    if "train_hours" not in per_run.columns or per_run["train_hours"].drop_nulls().len() == 0:
+        return "Compute: no training wall clock recorded."
+    hours, steps = per_run["train_hours"].drop_nulls(), per_run["train_env_steps"].drop_nulls()
+    return (f"Compute: {per_run.height} runs, {int(steps.sum()):,} training env steps, "
+            f"{hours.sum():.1f} h of training wall clock in all.")
+
+
 def runs_markdown(per_run: pl.DataFrame, params: ConvergenceParams) -> str:
     spec = [
         ("run", "Run", None), ("setting", "Setting", None), ("seed", "Seed", None), ("n_trials", "Trials", None),
@@ -249,6 +257,7 @@ def runs_markdown(per_run: pl.DataFrame, params: ConvergenceParams) -> str:
         ("clearance_min_m", "Min clearance (m)", 3),
         ("train_episodes", "Train eps", None), ("convergence_episode", "Conv. ep.", None),
         ("final_return", "Final return", 3),
+        ("train_env_steps", "Env steps", None), ("train_hours", "Train h", 2),
     ]
     cols: dict[str, list[str]] = {label: [] for _, label, _ in spec}
     for r in _order(per_run).iter_rows(named=True):
@@ -269,7 +278,11 @@ def runs_markdown(per_run: pl.DataFrame, params: ConvergenceParams) -> str:
         "Path: end-effector polyline from FK(q[0]) through ee_pos of every step, mean over trials. "
         "Jerk²: mean squared joint jerk, forward third difference of [q[0], q_next...] with dt = task.dt, "
         "mean over trials with ≥ 3 steps. Min clearance: smallest d_obs over all trials. Wilson: 95 % score "
-        "interval on the success rate. Variances: population (ddof = 0, as eval/results.json).",
+        "interval on the success rate. Variances: population (ddof = 0, as eval/results.json). "
+        "Env steps: training steps taken; Train h: the trainer's wall clock over the whole run (resumes "
+        "included, evaluation not), on whatever machine and beside whatever else ran there.",
+        "",
+        _compute_total(per_run),
         "",
         SETTING_NOTE,
         "",
