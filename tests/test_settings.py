@@ -108,8 +108,10 @@ def test_setting_order_puts_plain_paper_first():
 def test_committed_runs_settings():
     ds = load([RUNS], tables={"train": ["episodes"]}, progress=False)
     by = {(i.variant, i.setting) for i in ds.infos.values()}
-    assert by == {("improved", "paper"), ("improved", "paper, ups 0.5"), ("traditional", "paper"),
+    # (more runs are committed as they finish: these must be among them, and none needs a hash)
+    assert by >= {("improved", "paper"), ("improved", "paper, ups 0.5"), ("traditional", "paper"),
                   ("improved", "reachable"), ("traditional", "reachable")}
+    assert not any("#" in s for _, s in by)
     assert "setting" in ds.runs.columns and ds.runs["setting"].null_count() == 0
 
 
