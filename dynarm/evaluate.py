@@ -16,13 +16,17 @@ one ``error:`` line and exit status 2.
 ``--suite`` / ``--set`` evaluate on the named sets of :mod:`dynarm.task.suite` instead
 (``<run>/suite/``), in the run's evaluation task with its execution switches and reward;
 ``--baselines`` evaluates the controllers that need no training (:mod:`dynarm.baselines`)
-on them once, and every run's suite table shows them beside the policy.
+on them once, and every run's suite table shows them beside the policy. Each suite result
+also keeps every trial's outcome, steps, return, path length and clearance (``per_trial``,
+:func:`per_trial`), so a run's summary compares it with the baselines scene by scene
+(:func:`dynarm.tools.suite_table.head_to_head`): scenario *i* is the same scene for both.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import statistics
 import sys
 import time
@@ -93,7 +97,8 @@ def _policy(agent, device):
 
 def rollout(env, act, scenarios, recorder, *, progress: bool, desc: str) -> list[dict]:
     """Run ``act(env, obs) -> actions`` on each of ``scenarios`` (their ids) in ``env``; the
-    episode summaries, in scenario order."""
+    episode summaries, in scenario order, each with the end effector's ``path_length`` added
+    (:func:`path_length`, from the episode's steps before they are dropped)."""
     from tqdm import tqdm
 
     from dynarm.rollout import Episodes
@@ -108,7 +113,8 @@ def rollout(env, act, scenarios, recorder, *, progress: bool, desc: str) -> list
         obs, _, terminated, truncated, info = env.step(act(env, obs))
         finished = episodes.record(info, terminated, truncated)
         for i in finished:
-            summaries.append(episodes.finish(i))
+            length = path_length(episodes.steps[i])
+            summaries.append({**episodes.finish(i), "path_length": length})
             bar.update(1)
         obs = episodes.restart(obs, finished)
     bar.close()
@@ -116,12 +122,61 @@ def rollout(env, act, scenarios, recorder, *, progress: bool, desc: str) -> list
     return summaries
 
 
+def path_length(steps: list[dict]) -> float:
+    """The end effector's polyline in m, from the start tip (FK of step 0's ``q``) through every
+    step's ``ee_pos`` (as ``tools.stats.episode_metrics`` measures it from recorded steps)."""
+    from dynarm import arm
+
+    start = arm.ee_position(arm.forward_kinematics(torch.tensor([steps[0]["q"]], dtype=torch.float64)))
+    pts = torch.cat([start, torch.tensor([s["ee_pos"] for s in steps], dtype=torch.float64)])
+    return float(pts.diff(dim=0).norm(dim=-1).sum())
+
+
+def per_trial(summaries: list[dict]) -> dict:
+    """Every trial of :func:`rollout`'s summaries, in scenario order, compactly: ``outcome`` one
+    letter a trial (``s`` success, ``c`` collision, ``t`` timeout), ``steps``, ``return``,
+    ``path_length`` (m) and ``clearance`` (the smallest d_obs, m), floats to 3 decimals."""
+    return {"outcome": "".join("s" if s["success"] else "c" if s["collision"] else "t" for s in summaries),
+            "steps": [int(s["length"]) for s in summaries],
+            "return": [_round3(s["return"]) for s in summaries],
+            "path_length": [_round3(s["path_length"]) for s in summaries],
+            "clearance": [_round3(s["d_obs_min"]) for s in summaries]}
+
+
+def _round3(v: float) -> float:
+    return round(v, 3) + 0.0  # + 0.0: no "-0.0" in the files
+
+
+def suite_json(r: dict) -> str:
+    """``r`` as ``json.dumps(r, indent=2)``, but each field of a ``per_trial`` object on one line:
+    500 numbers a line rather than 500 lines keeps a set's file at a few tens of KB."""
+    inline: list[str] = []
+
+    def hide(obj):
+        if not isinstance(obj, dict):
+            return obj
+        out = {}
+        for k, v in obj.items():
+            if k == "per_trial" and isinstance(v, dict):
+                out[k] = {}
+                for f, x in v.items():  # a placeholder string, swapped below for the line
+                    out[k][f] = f"\0{len(inline)}\0"
+                    inline.append(json.dumps(x, separators=(",", ":")))
+            else:
+                out[k] = hide(v)
+        return out
+
+    text = json.dumps(hide(r), indent=2)
+    return re.sub(r'"\\u0000(\d+)\\u0000"', lambda m: inline[int(m.group(1))], text)
+
+
 # ---------------------------------------------------------------------------- the suite
 def evaluate_sets(run_dir: Path, c: dict, sets: list[str], *, trials: int | None, rate: float | None, force: bool,
                   progress: bool, baselines_dir: Path | None) -> dict:
-    """The run's policy on each named set of the suite: ``<run>/suite/<set>.json`` per set and
-    ``<run>/suite/summary.md`` (one table with the baselines beside the policy, when
-    ``baselines_dir`` holds them for the same sets). A dataset run also records the
+    """The run's policy on each named set of the suite: ``<run>/suite/<set>.json`` per set (the
+    rates and Table 3 columns, and every trial in ``per_trial``) and ``<run>/suite/summary.md``
+    (:func:`suite_markdown`: the baselines beside the policy, when ``baselines_dir`` holds them
+    for the same sets, and scene by scene against them). A dataset run also records the
     episodes, to ``<run>/mcap/suite-<set>/eval-*.mcap``; an exported run records nothing."""
     from dynarm.recording import NullRecorder, RunRecorder
     from dynarm.task import make_env, obs_dim
@@ -156,8 +211,9 @@ def evaluate_sets(run_dir: Path, c: dict, sets: list[str], *, trials: int | None
         summaries = rollout(env, _policy(agent, device), range(trials), recorder, progress=progress,
                             desc=f"{run_dir.name} on {scenario_set.name}")
         recorder.close()
-        r = {"run": run_dir.name, "set": scenario_set.describe(), "trials": trials, "rate": rate, **table3(summaries)}
-        (out / f"{scenario_set.name}.json").write_text(json.dumps(r, indent=2))
+        r = {"run": run_dir.name, "set": scenario_set.describe(), "trials": trials, "rate": rate, **table3(summaries),
+             "per_trial": per_trial(summaries)}
+        (out / f"{scenario_set.name}.json").write_text(suite_json(r))
         results[scenario_set.name] = r
     env.close()
     everything = {p.stem: json.loads(p.read_text()) for p in sorted(out.glob("*.json"))}
@@ -178,7 +234,8 @@ def baseline_task_config() -> dict:
 
 def evaluate_baselines(sets: list[str], out: Path, *, trials: int | None = None, progress: bool = True) -> dict:
     """The no-training controllers of :mod:`dynarm.baselines` on each named set:
-    ``<out>/<set>.json`` ({controller: results}), reused by every run's suite table."""
+    ``<out>/<set>.json`` ({controllers: {name: results and ``per_trial``}}), reused by every
+    run's suite table."""
     from dynarm.baselines import BASELINES, make_controller
     from dynarm.recording import NullRecorder
     from dynarm.task import make_env
@@ -200,9 +257,9 @@ def evaluate_baselines(sets: list[str], out: Path, *, trials: int | None = None,
             controller = make_controller(name, env, seed=0)
             summaries = rollout(env, lambda e, obs: controller(e), range(trials), NullRecorder(), progress=progress,
                                 desc=f"{name} on {scenario_set.name}")
-            r["controllers"][name] = table3(summaries)
+            r["controllers"][name] = {**table3(summaries), "per_trial": per_trial(summaries)}
             print(f"{scenario_set.name:<10} {name:<16} success {r['controllers'][name]['success_pct']:6.1f} %", flush=True)
-        (out / f"{scenario_set.name}.json").write_text(json.dumps(r, indent=2))
+        (out / f"{scenario_set.name}.json").write_text(suite_json(r))
         results[scenario_set.name] = r
     env.close()
     return results
@@ -267,7 +324,11 @@ def _rate(r: dict, key: str) -> str:
 
 def suite_markdown(run: str, results: dict, baselines: dict) -> str:
     """One table: per set, the policy's outcome rates (Wilson 95 % intervals), its Table 3
-    columns over all trials and over successes, and the baselines' success beside it."""
+    columns over all trials and over successes, and the baselines' success beside it; then
+    the policy against the potential field and IK alone scene by scene
+    (:func:`dynarm.tools.suite_table.head_to_head_markdown`)."""
+    from dynarm.tools.suite_table import head_to_head_markdown
+
     lines = [f"Suite evaluation of {run} (success / collision / timeout in %, Wilson 95 % intervals; "
              "reward and steps over all trials | over successes)", "",
              "| Set | Success % | Collision % | Timeout % | Avg reward | Avg steps | Avg reward (succ.) | Avg steps (succ.) "
@@ -284,7 +345,7 @@ def suite_markdown(run: str, results: dict, baselines: dict) -> str:
         lines.append(f"| {name} | {_rate(r, 'success')} | {_rate(r, 'collision')} | {_rate(r, 'timeout')} | "
                      f"{r['avg_reward']:.2f} | {r['avg_steps']:.1f} | {_num(r['avg_reward_success'], '.2f')} | "
                      f"{_num(r['avg_steps_success'], '.1f')} | {' | '.join(cols)} | {verdict} |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n\n" + head_to_head_markdown(results, baselines)
 
 
 BASELINES_DIR = Path("results/suite/baselines")  # where --baselines writes and the suite tables read them

@@ -319,3 +319,131 @@ def test_a_policy_exported_before_the_ensemble_networks_loads_as_the_same_functi
     h = torch.relu(h @ p["trunk.2.weight"].T + p["trunk.2.bias"])
     expect = torch.tanh(h @ p["mean.weight"].T + p["mean.bias"])  # nn.Linear layers, as that commit ran them
     torch.testing.assert_close(load_policy(path).act(obs, deterministic=True), expect, atol=1e-5, rtol=0)
+
+
+# ---------------------------------------------------------------------------- scene by scene
+K = 8  # trials of the small end-to-end evaluation
+
+
+def test_per_trial_results_of_the_suite_agree_with_the_aggregates_and_meet_scene_by_scene(tmp_path):
+    import json
+    import shutil
+    import statistics
+
+    from dynarm.evaluate import evaluate_baselines, evaluate_run
+    from dynarm.tools.suite_table import compare_trials
+
+    run = tmp_path / "DynArmEnv1-sac-traditional-s0"
+    shutil.copytree("results/runs/issue9/DynArmEnv1-sac-traditional-s0", run, ignore=shutil.ignore_patterns("suite"))
+    base = evaluate_baselines(["crossing"], tmp_path / "baselines", trials=K, progress=False)["crossing"]
+    mine = evaluate_run(run, sets=["crossing"], trials=K, progress=False, baselines_dir=tmp_path / "baselines")["crossing"]
+    # the files hold what was returned (each per-trial field on one line)
+    assert json.loads((run / "suite" / "crossing.json").read_text()) == mine
+    assert json.loads((tmp_path / "baselines" / "crossing.json").read_text()) == base
+    lines = [line.strip().rstrip(",") for line in (run / "suite" / "crossing.json").read_text().splitlines()]
+    assert all(f'"{f}": {json.dumps(v, separators=(",", ":"))}' in lines for f, v in mine["per_trial"].items())
+    for r in [mine, *base["controllers"].values()]:
+        t = r["per_trial"]
+        assert set(t) == {"outcome", "steps", "return", "path_length", "clearance"}
+        assert all(len(v) == K for v in t.values()) and set(t["outcome"]) <= set("sct")
+        for letter, key in (("s", "success_pct"), ("c", "collision_pct"), ("t", "timeout_pct")):
+            assert t["outcome"].count(letter) == pytest.approx(r[key] * K / 100)
+        assert statistics.fmean(t["steps"]) == r["avg_steps"]
+        assert statistics.fmean(t["return"]) == pytest.approx(r["avg_reward"], abs=1e-3)
+        won = [n for n, o in zip(t["steps"], t["outcome"]) if o == "s"]
+        assert (statistics.fmean(won) if won else None) == r["avg_steps_success"]
+        assert all(p > 0 for p in t["path_length"]) and all(c >= 0 for c in t["clearance"])
+    h = compare_trials(mine["per_trial"], base["controllers"]["potential_field"]["per_trial"])
+    assert h["both"] + h["only_policy"] + h["only_baseline"] + h["neither"] == K
+    summary = (run / "suite" / "summary.md").read_text()
+    assert f"| crossing | Potential field | {h['both']} | " in summary and "| crossing | IK alone |" in summary
+    assert "fast: left out" not in summary  # only crossing was evaluated here
+
+
+def test_path_length_runs_from_the_start_tip_through_every_step():
+    from dynarm.evaluate import path_length
+
+    q = [0.1, 0.5, -0.4, 0.2, 0.3, 0.0]
+    tip = arm.ee_position(arm.forward_kinematics(torch.tensor([q], dtype=torch.float64)))[0].tolist()
+    steps = [{"q": q, "ee_pos": [tip[0] + 0.3, tip[1], tip[2]]}, {"q": q, "ee_pos": [tip[0] + 0.3, tip[1] + 0.4, tip[2]]}]
+    assert path_length(steps) == pytest.approx(0.7)
+
+
+def _trials(outcome, steps, path):
+    return {"outcome": outcome, "steps": steps, "return": [0.0] * len(outcome), "path_length": path,
+            "clearance": [0.1] * len(outcome)}
+
+
+# scene: both / only policy / only baseline / only baseline (policy timed out) / only policy (baseline
+# timed out) / neither / both
+POLICY = _trials("ssctsc" + "s", [30, 40, 5, 100, 35, 7, 50], [1.0, 1.2, 0.2, 2.0, 0.9, 0.1, 1.5])
+FIELD = _trials("scsstc" + "s", [34, 9, 40, 45, 100, 8, 40], [1.1, 0.3, 1.0, 1.3, 2.5, 0.2, 1.0])
+
+
+def test_head_to_head_counts_a_hand_made_pair_and_sum_to_the_trials():
+    from dynarm.tools.suite_table import compare_trials
+
+    h = compare_trials(POLICY, FIELD)
+    assert {k: h[k] for k in ("both", "only_policy", "only_baseline", "neither", "only_policy_t", "only_baseline_t")} == {
+        "both": 2, "only_policy": 2, "only_baseline": 2, "neither": 1, "only_policy_t": 1, "only_baseline_t": 1}
+    assert h["d_steps"] == 3 and h["d_path"] == pytest.approx(0.2)  # medians of [-4, 10] and [-0.1, 0.5]
+    rng = np.random.default_rng(0)
+    a, b = ("".join(rng.choice(list("sct"), 500)) for _ in range(2))
+    h = compare_trials(_trials(a, [1] * 500, [0.0] * 500), _trials(b, [2] * 500, [0.0] * 500))
+    assert h["both"] + h["only_policy"] + h["only_baseline"] + h["neither"] == 500
+    assert h["both"] == sum(x == y == "s" for x, y in zip(a, b)) and h["d_steps"] == -1
+    assert compare_trials(_trials("cc", [1, 1], [0, 0]), _trials("ss", [1, 1], [0, 0]))["d_steps"] is None
+    with pytest.raises(ValueError, match="not the same scenes"):
+        compare_trials(POLICY, _trials("s", [1], [1.0]))
+
+
+def test_head_to_head_tables_per_run_and_across_runs_and_old_files_give_a_note(tmp_path):
+    import json
+
+    import yaml
+
+    from dynarm.evaluate import suite_markdown, table3
+    from dynarm.tools.suite_table import collect, head_to_head_markdown, suite_summary
+
+    def ep(o):
+        return {"return": 1.0, "length": 30, "success": o == "s", "collision": o == "c", "timeout": o == "t"}
+
+    ik = _trials("s" * 7, [30] * 7, POLICY["path_length"])  # the same paths, to the metre
+    baselines = {"crossing": {"set": {"hash": "abc"}, "controllers": {
+        "random": table3([ep("c")] * 7), "potential_field": {**table3([ep(o) for o in FIELD["outcome"]]), "per_trial": FIELD},
+        "ik": {**table3([ep("s")] * 7), "per_trial": ik}}}}
+    new = {"set": {"hash": "abc"}, "trials": 7, **table3([ep(o) for o in POLICY["outcome"]]), "per_trial": POLICY}
+    old = {k: v for k, v in new.items() if k != "per_trial"}
+    text = head_to_head_markdown({"crossing": new}, baselines)
+    assert ("| crossing | Potential field | 2 | 2 (1 timeout) | 2 (1 timeout) | 1 | policy slower by 3 steps "
+            "| policy longer by 0.2 m |") in text
+    assert "| crossing | IK alone | 4 | 0 | 3 (1 timeout) | 0 | policy slower by 7.5 steps | same |" in text
+    # an older run file, an older baseline file, another suite version: a note each, no table, no error
+    assert "crossing: left out, no per-trial results in the run's file" in head_to_head_markdown({"crossing": old}, baselines)
+    assert "| Set |" not in head_to_head_markdown({"crossing": old}, baselines)
+    bare = {"crossing": {**baselines["crossing"], "controllers": {k: table3([ep("s")] * 7) for k in ("random", "ik", "potential_field")}}}
+    assert "left out, no per-trial results in the baselines' file" in head_to_head_markdown({"crossing": new}, bare)
+    moved = {**new, "set": {"hash": "def"}}
+    assert "other scenes (set hash def, the baselines' abc)" in head_to_head_markdown({"crossing": moved}, baselines)
+    assert "Scene by scene" in suite_markdown("run", {"crossing": old}, baselines)
+    # across runs: seed 0 with per-trial results, seed 1 without
+    for seed, r in ((0, new), (1, old)):
+        run = tmp_path / "runs" / f"DynArmEnv1-sac-improved-s{seed}"
+        (run / "suite").mkdir(parents=True)
+        (run / "config.yaml").write_text(yaml.safe_dump({"task": {"name": "DynArmEnv1"}, "algo": {"name": "sac"},
+                                                         "variant": "improved", "seed": seed}))
+        (run / "suite" / "crossing.json").write_text(json.dumps(r))
+    df = collect([str(tmp_path / "runs")], baselines)
+    assert df.filter(pl_col_seed(0))["potential_field_only_policy"].to_list() == [2]
+    assert df.filter(pl_col_seed(1))["potential_field_only_policy"].to_list() == [None]
+    text = suite_summary(df, baselines)
+    assert "| Policy vs potential field | crossing |" in text and "| DynArmEnv1 (paper) sac improved | 2.0 / 2.0 (1) |" in text
+    assert "| DynArmEnv1 (paper) sac improved | 0.0 / 3.0 (1) |" in text  # against IK alone
+    assert "(1 run(s), some sets or all): DynArmEnv1-sac-improved-s1" in text
+    assert collect([str(tmp_path / "runs")])["potential_field_both"].null_count() == 2  # no baselines given
+
+
+def pl_col_seed(seed):
+    import polars as pl
+
+    return pl.col("seed") == seed
