@@ -1,0 +1,31 @@
+"""tools.phases: a training curve in windows of episodes."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from synthetic import write_run  # noqa: E402
+
+from dynarm.tools import phases  # noqa: E402
+from dynarm.tools.load import load  # noqa: E402
+
+
+def test_phases_of_a_run(tmp_path, capsys):
+    run = write_run(tmp_path, variant="traditional", train_episodes=40, train_returns=[float(i) for i in range(40)])
+    ds = load([str(run)], tables={"train": ["episodes", "metrics"]}, progress=False)
+    ep = ds.episodes.filter(ds.episodes["split"] == "train")
+    table = phases.phases(ep, ds.metrics, [0, 20], 20)
+    assert table["episodes"].to_list() == ["0–19", "20–39"]
+    assert table["return"].to_list() == [9.5, 29.5]  # means of 0..19 and 20..39
+    rates = table["success %"] + table["collision %"] + table["timeout %"]
+    assert all(abs(r - 100.0) < 1e-9 for r in rates)
+    assert phases.main([str(run), "--window", "10"]) == 0
+    assert "| 30–39" in capsys.readouterr().out
+
+
+def test_phases_bad_input(tmp_path, capsys):
+    assert phases.main([str(tmp_path / "nothing"), "--window", "10"]) == 2
+    assert phases.main([str(tmp_path), "--at", "0,x"]) == 2
+    assert "error:" in capsys.readouterr().err

@@ -1,0 +1,77 @@
+"""Print a run's training curve in phases: per window of episodes, the success, collision
+and timeout rates, mean length and return, the SAC temperature and the closest approach to
+an obstacle — the numbers behind "it learned the crash, then escaped it".
+
+    python -m dynarm.tools.phases RUN... [--window 250] [--at 0,500,1000,...]
+
+RUN: a dataset (``datasets/<run>``) or an exported run (``results/runs/<group>/<run>``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import polars as pl
+
+from .load import load
+
+
+def phases(episodes: pl.DataFrame, metrics: pl.DataFrame, starts: list[int], window: int) -> pl.DataFrame:
+    """One row per window [start, start + window) of training episodes."""
+    rows = []
+    for lo in starts:
+        e = episodes.filter(pl.col("episode").is_between(lo, lo + window, closed="left"))
+        if e.height == 0:
+            continue
+        m = metrics.filter(pl.col("episode").is_between(lo, lo + window, closed="left"))
+        alpha = m["alpha"].drop_nulls() if "alpha" in m.columns else pl.Series([], dtype=pl.Float64)
+        rows.append({
+            "episodes": f"{lo}–{lo + window - 1}",
+            "success %": 100.0 * e["success"].mean(),
+            "collision %": 100.0 * e["collision"].mean(),
+            "timeout %": 100.0 * e["timeout"].mean(),
+            "length": e["length"].mean(),
+            "return": e["return"].mean(),
+            "alpha": alpha.mean() if alpha.len() else None,  # SAC's temperature (none for DDPG)
+            "d_obs min": e["d_obs_min"].mean(),
+        })
+    return pl.DataFrame(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m dynarm.tools.phases", description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("--window", type=int, default=250, help="episodes per row (default 250)")
+    ap.add_argument("--at", default=None, help="comma-separated first episodes of the rows (default: every window)")
+    a = ap.parse_args(argv)
+    if a.window < 1:
+        print("error: --window must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        starts = None if a.at is None else [int(x) for x in a.at.split(",")]
+    except ValueError:
+        print(f"error: --at must be comma-separated integers, got {a.at!r}", file=sys.stderr)
+        return 2
+    ds = load([str(r) for r in a.runs], tables={"train": ["episodes", "metrics"]}, progress=False)
+    for e in ds.errors:
+        print(f"error: {e}", file=sys.stderr)
+    if not ds.infos:
+        return 2
+    with pl.Config(tbl_rows=-1, tbl_cols=-1, float_precision=2, tbl_hide_dataframe_shape=True,
+                   tbl_hide_column_data_types=True, tbl_formatting="MARKDOWN"):
+        for name in sorted(ds.infos):
+            ep = ds.episodes.filter((pl.col("run") == name) & (pl.col("split") == "train")).sort("episode")
+            me = ds.metrics.filter(pl.col("run") == name).sort("episode")
+            if ep.height == 0:
+                print(f"error: {name}: no training episodes", file=sys.stderr)
+                continue
+            at = starts if starts is not None else list(range(0, int(ep["episode"].max()) + 1, a.window))
+            print(f"\n{name} ({ds.infos[name].setting})\n")
+            print(phases(ep, me, at, a.window))
+    return 2 if ds.errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
