@@ -6,10 +6,10 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from synthetic import write_run  # noqa: E402
+from synthetic import write_run
 
-from dynarm.tools import phases  # noqa: E402
-from dynarm.tools.load import load  # noqa: E402
+from dynarm.tools import phases
+from dynarm.tools.load import load
 
 
 def test_phases_of_a_run(tmp_path, capsys):
