@@ -81,7 +81,7 @@ SETTINGS = {
     "sim_backend": (lambda v: v in ("physx_cpu", "physx_cuda"), "physx_cpu or physx_cuda"),
     "device": (lambda v: v in ("auto", "cpu", "cuda"), "auto, cpu or cuda"),
     "torch_threads": (lambda v: _is_int(v) and v > 0, "an integer > 0"),
-    "resume": (lambda v: isinstance(v, bool), "true or false"),
+    "resume": (lambda v: isinstance(v, bool) or v == "auto", "true, false or auto"),
     "progress": (lambda v: isinstance(v, bool), "true or false"),
     "compile": (lambda v: isinstance(v, bool), "true or false"),
     "record": (lambda v: isinstance(v, bool), "true or false"),

@@ -75,8 +75,15 @@ def resolve_config(cfg: DictConfig, overrides_name: str = "") -> dict:
 
 def open_run(c: dict) -> dict | None:
     """The checkpoint to continue from (None: a fresh run). Refuses an existing run unless
-    resume=true, and a run whose config or files do not fit; changes nothing on disk."""
+    resume=true or auto (auto also starts a run not yet begun), and a run whose config or
+    files do not fit; changes nothing on disk."""
     run_dir = Path(c["run_dir"])
+    if c["resume"] == "auto" and not (run_dir / "config.yaml").is_file():
+        # auto: a run not yet started starts; an empty directory is not a run
+        if run_dir.exists() and any(run_dir.iterdir()):
+            raise rundir.RunDirError(f"resume=auto but {run_dir} holds files and no run (no config.yaml); "
+                                     "move them away or pick another run_dir")
+        return None
     if not c["resume"]:
         if run_dir.exists():
             raise ConfigError(f"{run_dir} already exists; pass resume=true to continue it, or pick another seed/out_dir/run_dir")
@@ -89,6 +96,19 @@ def open_run(c: dict) -> dict | None:
         raise rundir.RunDirError(f"{run_dir} was run with another config: " + "; ".join(diff[:4]))
     ckpt = run_dir / "checkpoints" / "latest.pt"
     return rundir.load_checkpoint(ckpt, rundir.config_identity(c)) if ckpt.exists() else None
+
+
+def finished(c: dict) -> bool:
+    """Whether the run of ``c`` has finished its training (and its evaluation, when
+    ``eval.at_end``) with this very config; a run of another config is an error."""
+    run_dir = Path(c["run_dir"])
+    if not (run_dir / "config.yaml").is_file() or not (run_dir / "checkpoints" / "final_agent.pt").is_file():
+        return False
+    diff = rundir.config_diff(rundir.read_config(run_dir), c)
+    if diff:
+        raise rundir.RunDirError(f"{run_dir} was run with another config: " + "; ".join(diff[:4]))
+    evaluated = (run_dir / "eval" / "results.json").is_file()
+    return evaluated or not (c["eval"]["at_end"] and c["eval"]["trials"] > 0)
 
 
 def train(c: dict) -> dict:
@@ -242,11 +262,15 @@ def main(cfg: DictConfig) -> None:
     hc = HydraConfig.get()
     try:
         c = resolve_config(cfg, hc.job.override_dirname)
+        if c["resume"] == "auto" and finished(c):
+            print(f"{c['run_dir']}: trained and evaluated already; nothing to do (resume=auto)")
+            return
         run_dir = train(c)["run_dir"]
         if c["eval"]["at_end"] and c["eval"]["trials"] > 0:
             from dynarm.evaluate import evaluate_run
 
-            evaluate_run(run_dir, progress=c["progress"])
+            # auto: an evaluation cut short (files, no results.json) is set aside and run again
+            evaluate_run(run_dir, progress=c["progress"], force=c["resume"] == "auto")
     except ConfigError as e:  # (RunDirError is one)
         print(f"error: {e}", file=sys.stderr)
         if hc.mode == RunMode.MULTIRUN:  # Hydra records the job as failed and goes on with the others

@@ -486,3 +486,29 @@ def test_reading_reachable_names_the_run_and_sets_the_task(tmp_path):
     assert max(s["R_avoid"] for s in steps) == 0.0
     p = train(tmp_path / "bad", *TINY, "reading=nope", check=False)
     assert p.returncode != 0 and "reading" in p.stderr
+
+
+def test_resume_auto_starts_continues_or_skips(tmp_path):
+    """resume=auto: a sweep can be started again as it is, session after session."""
+    args = ("episodes=3", "seed=0", "eval.trials=2", "resume=auto")
+    train(tmp_path, *args)  # not begun: starts
+    run = one_run(tmp_path)
+    results = run / "eval" / "results.json"
+    before = (results.read_bytes(), sorted(p.name for p in (run / "mcap").iterdir()))
+    p = train(tmp_path, *args)  # finished and evaluated: nothing to do, nothing touched
+    assert "nothing to do" in p.stdout
+    assert (results.read_bytes(), sorted(p.name for p in (run / "mcap").iterdir())) == before
+    results.unlink()  # trained but not evaluated (killed during the evaluation): evaluates
+    p = train(tmp_path, *args)
+    assert results.is_file() and "nothing to do" not in p.stdout
+    # another config in that run directory is refused, as with resume=true
+    p = train(tmp_path, *args, f"run_dir={run}", "algo.gamma=0.9", check=False)
+    assert p.returncode == 2 and "another config" in p.stderr
+    # a directory holding files but no run is not taken for one
+    odd = tmp_path / "odd"
+    odd.mkdir()
+    (odd / "notes.txt").write_text("mine")
+    p = train(tmp_path, *args, f"run_dir={odd}", check=False)
+    assert p.returncode == 2 and "holds files and no run" in p.stderr and (odd / "notes.txt").read_text() == "mine"
+    p = train(tmp_path, "episodes=3", "resume=maybe", check=False)
+    assert p.returncode == 2 and "true, false or auto" in p.stderr

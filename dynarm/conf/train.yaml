@@ -17,7 +17,8 @@ device: auto                  # where networks live: auto (cuda with physx_cuda)
 torch_threads: 1              # CPU threads for torch; 1 is fastest for one env's small tensors
 out_dir: datasets             # runs go to <out_dir>/<task>[-<reading>]-<algo>-<variant>-s<seed>[-<hash of the other overrides>]
 run_dir: null                 # or an explicit directory
-resume: false                 # true: continue the interrupted run in run_dir exactly
+resume: false                 # true: continue the interrupted run in run_dir exactly; auto: also start
+                              # it if absent, skip it if finished (sweeps continued across sessions)
 progress: true                # progress bar
 compile: true                 # fuse the env's per-step math with torch.compile (eager if it cannot compile)
 record: true                  # false: write no MCAP (only for measuring what recording costs; nothing to analyse)
