@@ -48,6 +48,7 @@ RANGES = {
     "target.wide_clearance": (0.0, None, True),
     "obstacles.between_at": (0.0, 1.0, True),
     "obstacles.between_offset": (0.0, None, True),
+    "obstacles.between_fraction": (0.0, 1.0, True),
     "start.min_clearance": (0.0, None, True),
     "eval.start_half_range": (0.0, None, True),
     "eval.obstacle_offset": (0.0, None, True),
@@ -66,6 +67,7 @@ LATER_KEYS = {
     "obstacles.train_placement": "nominal",
     "obstacles.between_at": [0.2, 0.8],
     "obstacles.between_offset": 0.25,
+    "obstacles.between_fraction": 1.0,
 }
 
 

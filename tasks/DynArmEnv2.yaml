@@ -51,6 +51,7 @@ obstacles:
   train_placement: nominal     # training: nominal (at the centres above) | between (anywhere near the path to the target)
   between_at: [0.2, 0.8]       # between: fraction along the straight start-tip -> target path ...
   between_offset: 0.25         # ... and up to this far (m) to either side of it
+  between_fraction: 1.0        # between: the share of episodes placed so (the rest: nominal)
 
 target:
   nominal: [0.10, -0.35, 0.30]

@@ -309,6 +309,26 @@ def test_between_placement_puts_the_cylinders_near_the_path_clear_of_arm_and_tar
         env.close()
 
 
+def test_between_fraction_mixes_the_paper_scene_with_placed_cylinders():
+    from dynarm.task import make_env
+
+    share = {}
+    for fraction in (1.0, 0.5):
+        env = make_env("DynArmEnv1", **{"obstacles.train_placement": "between", "obstacles.between_fraction": fraction})
+        try:
+            nominal = torch.tensor(env.cfg["obstacles"]["centres"])
+            env.reset(seed=4)
+            at_nominal = 0
+            for _ in range(80):
+                env.reset()
+                at_nominal += bool(torch.allclose(env.obstacle_pos[0].cpu(), nominal))
+            share[fraction] = at_nominal / 80
+        finally:
+            env.close()
+    assert share[1.0] <= 0.05  # only the rare fallback
+    assert 0.35 <= share[0.5] <= 0.65  # about half the episodes keep the paper's scene
+
+
 def test_a_policy_exported_before_the_ensemble_networks_loads_as_the_same_function():
     from dynarm import load_policy
 

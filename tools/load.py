@@ -151,6 +151,7 @@ def polars_schema(table: str, *, arrays: bool = True) -> dict[str, pl.DataType]:
 # words for another value). A run at every default is labelled by its reading alone.
 SETTING_OPTIONS: tuple[tuple[str, object, Callable[[object], str]], ...] = (
     ("task.obstacles.train_placement", "nominal", str),  # "between"
+    ("task.obstacles.between_fraction", 1.0, lambda v: f"in {v:.0%} of episodes"),  # "between, in 50% of episodes"
     ("task.observation", "paper", lambda v: f"{v} obs"),  # "extended obs"
     ("algo.critic_layer_norm", False, lambda v: "critic LN"),
     ("train.updates_per_step", 1.0, lambda v: f"ups {v:g}"),  # "ups 0.5"

@@ -224,6 +224,11 @@ class DynArmEnv(BaseEnv):
                 target = self._train_targets(k, pos)
                 per_start = PLACEMENTS // TRIES  # placements tried with each start candidate
                 pos_cand, valid = between_placements(self._rand(k, PLACEMENTS, 2, 2), self._tip0, target, c)
+                share = c["obstacles"]["between_fraction"]
+                if share < 1.0:  # the other episodes keep the paper's scene (no draw at 1: runs before the option replay)
+                    nominal = (self._rand(k) + 1) / 2 >= share
+                    pos_cand = torch.where(nominal[:, None, None, None], pos[:, None], pos_cand)
+                    valid = valid | nominal[:, None]
                 q0, pos = first_clear(cand.repeat(1, per_start, 1), pos_cand, q_nom, pos, c, valid=valid)
             else:
                 q0, _ = first_clear(cand, pos[:, None].expand(k, TRIES, 2, 3), q_nom, pos, c)

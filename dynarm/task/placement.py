@@ -9,6 +9,9 @@ the target (by ``target.wide_clearance``, from the whole training box when they 
 clear of the start arm (:func:`dynarm.task.starts.first_clear`); with the paper reading's
 start, whose forearm hangs over the first part of the path, about a third of 16 candidates
 are valid, so :data:`PLACEMENTS` are tried (each start candidate with several placements).
+With ``between_fraction`` below 1, only that share of the episodes is placed so; the others
+keep the cylinders at their nominal centres (the paper's scene), where IK guidance reaches
+the target, so the agent still sees successes while it meets cylinders elsewhere.
 """
 
 from __future__ import annotations
