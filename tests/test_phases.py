@@ -29,3 +29,13 @@ def test_phases_bad_input(tmp_path, capsys):
     assert phases.main([str(tmp_path / "nothing"), "--window", "10"]) == 2
     assert phases.main([str(tmp_path), "--at", "0,x"]) == 2
     assert "error:" in capsys.readouterr().err
+
+
+def test_dips_finds_the_collapse(tmp_path):
+    import polars as pl
+
+    success = [False] * 10 + [True] * 20 + [False] * 5 + [True] * 15  # reaches 90 %, dips, recovers
+    ep = pl.DataFrame({"episode": list(range(50)), "success": success})
+    d = phases.dips(ep, trail=10)
+    assert d["first"] == 18  # episodes 9..18 hold 9 successes: the first window at 90 %
+    assert abs(d["worst after"] - 0.5) < 1e-9 and d["final"] == 1.0

@@ -1,8 +1,12 @@
 """Print a run's training curve in phases: per window of episodes, the success, collision
-and timeout rates, mean length and return, the SAC temperature and the closest approach to
-an obstacle — the numbers behind "it learned the crash, then escaped it".
+and timeout rates, mean length and return, the SAC temperature, the critics' mean Q and the
+closest approach to an obstacle — the numbers behind "it learned the crash, then escaped it".
 
     python -m dynarm.tools.phases RUN... [--window 250] [--at 0,500,1000,...]
+    python -m dynarm.tools.phases RUN... --dips [--trail 150]
+
+``--dips``: one line per run instead: the first episode its trailing training success
+reaches 90 %, the lowest it falls to after that (a collapse shows here), and its last value.
 
 RUN: a dataset (``datasets/<run>``) or an exported run (``results/runs/<group>/<run>``).
 """
@@ -27,6 +31,7 @@ def phases(episodes: pl.DataFrame, metrics: pl.DataFrame, starts: list[int], win
             continue
         m = metrics.filter(pl.col("episode").is_between(lo, lo + window, closed="left"))
         alpha = m["alpha"].drop_nulls() if "alpha" in m.columns else pl.Series([], dtype=pl.Float64)
+        q = m["q_mean"].drop_nulls() if "q_mean" in m.columns else pl.Series([], dtype=pl.Float64)
         rows.append({
             "episodes": f"{lo}–{lo + window - 1}",
             "success %": 100.0 * e["success"].mean(),
@@ -35,9 +40,21 @@ def phases(episodes: pl.DataFrame, metrics: pl.DataFrame, starts: list[int], win
             "length": e["length"].mean(),
             "return": e["return"].mean(),
             "alpha": alpha.mean() if alpha.len() else None,  # SAC's temperature (none for DDPG)
+            "Q mean": q.mean() if q.len() else None,  # the critics' mean estimate on the sampled batches
             "d_obs min": e["d_obs_min"].mean(),
         })
     return pl.DataFrame(rows)
+
+
+def dips(episodes: pl.DataFrame, trail: int, reach: float = 0.9) -> dict:
+    """First episode the trailing-``trail`` success mean reaches ``reach``, the lowest it falls
+    to afterwards, and its final value (fractions; None where never reached)."""
+    s = episodes.sort("episode")["success"].cast(pl.Float64).rolling_mean(trail)
+    ep = episodes.sort("episode")["episode"]
+    hit = (s >= reach).arg_true()
+    first = int(hit[0]) if hit.len() else None
+    return {"first": None if first is None else int(ep[first]), "worst after": None if first is None else s[first:].min(),
+            "final": s[-1]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,9 +62,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("runs", nargs="+", type=Path)
     ap.add_argument("--window", type=int, default=250, help="episodes per row (default 250)")
     ap.add_argument("--at", default=None, help="comma-separated first episodes of the rows (default: every window)")
+    ap.add_argument("--dips", action="store_true", help="one line per run: first >= 90 %% success, worst dip after, final")
+    ap.add_argument("--trail", type=int, default=150, help="--dips: trailing window, episodes (default 150)")
     a = ap.parse_args(argv)
-    if a.window < 1:
-        print("error: --window must be >= 1", file=sys.stderr)
+    if a.window < 1 or a.trail < 1:
+        print("error: --window and --trail must be >= 1", file=sys.stderr)
         return 2
     try:
         starts = None if a.at is None else [int(x) for x in a.at.split(",")]
@@ -60,7 +79,20 @@ def main(argv: list[str] | None = None) -> int:
     if not ds.infos:
         return 2
     with pl.Config(tbl_rows=-1, tbl_cols=-1, float_precision=2, tbl_hide_dataframe_shape=True,
-                   tbl_hide_column_data_types=True, tbl_formatting="MARKDOWN"):
+                   tbl_hide_column_data_types=True, tbl_formatting="MARKDOWN", fmt_str_lengths=120,
+                   tbl_width_chars=250):
+        if a.dips:
+            rows = []
+            for name in sorted(ds.infos):
+                ep = ds.episodes.filter((pl.col("run") == name) & (pl.col("split") == "train"))
+                if ep.height >= a.trail:
+                    d = dips(ep, a.trail)
+                    rows.append({"run": name, "setting": ds.infos[name].setting,
+                                 "first >= 90 % at": d["first"],
+                                 "worst after %": None if d["worst after"] is None else 100 * d["worst after"],
+                                 "final %": 100 * d["final"]})
+            print(pl.DataFrame(rows))
+            return 2 if ds.errors else 0
         for name in sorted(ds.infos):
             ep = ds.episodes.filter((pl.col("run") == name) & (pl.col("split") == "train")).sort("episode")
             me = ds.metrics.filter(pl.col("run") == name).sort("episode")
