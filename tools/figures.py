@@ -54,7 +54,7 @@ def _settings(df: pl.DataFrame) -> list[str | None]:
     return sorted(df["setting"].unique().to_list(), key=setting_order)
 
 
-SETTING_STYLE = ("-", "--", ":", "-.")  # line style per setting where a figure has several
+SETTING_STYLE = ("-", "--", ":", "-.", (0, (6, 2, 1, 2, 1, 2)), (0, (1, 3)), (0, (10, 3)), (0, (3, 1, 1, 1)))  # per setting
 
 
 def _algos(df: pl.DataFrame) -> list[str]:
@@ -127,6 +127,7 @@ def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str
     window = common_window(train, params)
     fig, axes = plt.subplots(len(rows), len(algos), figsize=(6.0 * len(algos), 3.6 * len(rows)), squeeze=False,
                              sharex="col")
+    wide = False
     for j, algo in enumerate(algos):
         a = train.filter(pl.col("algo") == algo)
         for i, (column, ylabel, scale, smoothed) in enumerate(rows):
@@ -151,7 +152,13 @@ def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str
                 ax.set_title(f"{task}{where} — {ALGO_LABEL.get(algo, algo)}")
             if i == len(rows) - 1:
                 ax.set_xlabel("training episode")
-            ax.legend(loc="best", fontsize=8)
+            if len(ax.get_legend_handles_labels()[1]) > 4:  # many settings: beside the panel, not over the curves
+                ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0)
+                wide = True
+            else:
+                ax.legend(loc="best", fontsize=8)
+    if wide:
+        fig.set_figwidth(fig.get_figwidth() + 3.6 * len(algos))
     # wrapped to the figure's width, so a one-panel figure does not cut its title off
     fig.suptitle(textwrap.fill(title, width=int(12 * fig.get_figwidth())), fontsize=9)
     fig.tight_layout()
