@@ -368,6 +368,31 @@ def _intact(path: Path) -> str | None:
     return f"cannot read checkpoint {path}: corrupt (bad CRC in {bad})" if bad else None
 
 
+def source_commit() -> str:
+    """The commit of the dynarm source this process runs (``git rev-parse HEAD`` of its
+    checkout, with ``-dirty`` when tracked files differ from it), or ``unknown`` outside a
+    git checkout (an installed wheel)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        # this very source tracked (not, say, a wheel installed in a venv inside some checkout)
+        subprocess.run(["git", "-C", str(root), "ls-files", "--error-unmatch", "dynarm/__init__.py"],
+                       capture_output=True, timeout=10, check=True)
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD", "--", "dynarm", "tasks"],
+                               capture_output=True, timeout=10).returncode != 0
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("-dirty" if dirty else "") if head else "unknown"
+
+
+def write_commit(run_dir: Path) -> None:
+    """``<run>/commit.txt``: the commit a run started on (see :func:`source_commit`)."""
+    _atomic(Path(run_dir) / "commit.txt", lambda p: p.write_text(source_commit() + "\n"))
+
+
 def problems(run_dir: Path) -> list[str]:
     """What is broken in the files a run directory holds (a missing file is not a problem here:
     each entry point asks for the files it needs). Cheap: checkpoints are not unpickled."""

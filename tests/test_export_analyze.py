@@ -233,3 +233,23 @@ def test_a_re_export_keeps_the_suite_results(runs, tmp_path):
     assert export.main([str(run), "--out", str(out), "--commit", "abc1234", "--force"]) == 0
     assert (out / run.name / "suite" / "paper.json").read_text() == '{"set": "paper"}'
     assert (out / run.name / "eval_trials.csv").is_file()
+
+
+def test_export_takes_the_commit_a_run_recorded_and_skips_what_is_done(runs, tmp_path, capsys):
+    data, _ = runs
+    src = data / "DynArmEnv2-sac-traditional-s0"
+    run = tmp_path / "data" / src.name
+    shutil.copytree(src, run)
+    out = tmp_path / "group"
+    assert export.main([str(run), "--out", str(out)]) == 2  # no commit.txt: asks for --commit
+    assert "pass --commit" in capsys.readouterr().err and not (out / run.name).exists()
+    (run / "commit.txt").write_text("0123abc-dirty\n")
+    assert export.main([str(run), "--out", str(out)]) == 2  # started on uncommitted changes: asks too
+    (run / "commit.txt").write_text("0123abcdef\n")
+    assert export.main([str(run), "--out", str(out)]) == 0
+    assert (out / run.name / "commit.txt").read_text() == "0123abcdef\n"
+    unfinished = tmp_path / "data" / "DynArmEnv2-sac-improved-s9"
+    unfinished.mkdir()
+    assert export.main([str(run), str(unfinished), "--out", str(out), "--skip-existing"]) == 0
+    said = capsys.readouterr().out
+    assert "exported already" in said and "not finished" in said

@@ -493,6 +493,8 @@ def test_resume_auto_starts_continues_or_skips(tmp_path):
     args = ("episodes=3", "seed=0", "eval.trials=2", "resume=auto")
     train(tmp_path, *args)  # not begun: starts
     run = one_run(tmp_path)
+    import re  # the commit it started on, for tools.export
+    assert re.fullmatch(r"[0-9a-f]{40}(-dirty)?|unknown", (run / "commit.txt").read_text().strip())
     results = run / "eval" / "results.json"
     before = (results.read_bytes(), sorted(p.name for p in (run / "mcap").iterdir()))
     p = train(tmp_path, *args)  # finished and evaluated: nothing to do, nothing touched

@@ -1,7 +1,7 @@
 """Copy a finished run's small results out of its dataset, for committing: the config, the
 evaluation, the training curve and the policy; the MCAP stays where it is.
 
-    python -m dynarm.tools.export datasets/<run> [--out results/runs] [--commit SHA]
+    python -m dynarm.tools.export datasets/<run>... [--out results/runs] [--commit SHA] [--skip-existing]
 
 Writes ``<out>/<run>/``:
 
@@ -108,20 +108,41 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     return dest
 
 
+def run_commit(run: Path, given: str | None) -> str:
+    """The commit to record: ``given``, else the run's own ``commit.txt`` (written when it started)."""
+    if given:
+        return given
+    path = Path(run) / "commit.txt"
+    recorded = path.read_text().strip() if path.is_file() else ""
+    if not recorded or recorded == "unknown" or recorded.endswith("-dirty"):
+        why = "has no commit.txt" if not recorded else f"was started on {recorded}"
+        raise rundir.RunDirError(f"{run} {why}; pass --commit SHA (the commit it ran on)")
+    return recorded
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description="Copy a run's small results (config, evaluation, curve, policy) for committing.")
-    p.add_argument("run", type=Path)
+    p = argparse.ArgumentParser(description="Copy runs' small results (config, evaluation, curve, policy) for committing.")
+    p.add_argument("runs", type=Path, nargs="+", metavar="run")
     p.add_argument("--out", type=Path, default=Path("results/runs"))
-    p.add_argument("--commit", required=True, help="the commit the run ran on")
-    p.add_argument("--force", action="store_true")
+    p.add_argument("--commit", default=None,
+                   help="the commit the run ran on (default: the run's commit.txt, written when it started)")
+    p.add_argument("--force", action="store_true", help="replace an existing export")
+    p.add_argument("--skip-existing", action="store_true",
+                   help="leave runs already exported, and runs not finished, as they are (for a sweep's directory)")
     a = p.parse_args(argv)
-    try:
-        dest = export_run(a.run, a.out, a.commit, force=a.force)
-    except rundir.RunDirError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(f"exported {a.run} -> {dest}")
-    return 0
+    failed = 0
+    for run in a.runs:
+        if a.skip_existing and ((a.out / run.name).exists() or not (run / "eval" / "results.json").is_file()):
+            print(f"skipped {run} ({'exported already' if (a.out / run.name).exists() else 'not finished'})")
+            continue
+        try:
+            dest = export_run(run, a.out, run_commit(run, a.commit), force=a.force)
+        except rundir.RunDirError as e:
+            print(f"error: {e}", file=sys.stderr)
+            failed += 1
+            continue
+        print(f"exported {run} -> {dest}")
+    return 2 if failed else 0
 
 
 if __name__ == "__main__":
