@@ -153,6 +153,7 @@ SETTING_OPTIONS: tuple[tuple[str, object, Callable[[object], str]], ...] = (
     ("task.obstacles.train_placement", "nominal", str),  # "between"
     ("task.obstacles.between_fraction", 1.0, lambda v: f"in {v:.0%} of episodes"),  # "between, in 50% of episodes"
     ("task.observation", "paper", lambda v: f"{v} obs"),  # "extended obs"
+    ("task.done_outside_blend", False, lambda v: "R_done unblended"),  # R_done added after the beta blend
     ("algo.critic_layer_norm", False, lambda v: "critic LN"),
     ("train.updates_per_step", 1.0, lambda v: f"ups {v:g}"),  # "ups 0.5"
 )

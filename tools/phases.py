@@ -4,6 +4,11 @@ closest approach to an obstacle — the numbers behind "it learned the crash, th
 
     python -m dynarm.tools.phases RUN... [--window 250] [--at 0,500,1000,...]
     python -m dynarm.tools.phases RUN... --dips [--trail 150]
+    python -m dynarm.tools.phases datasets/<run>... --by-scene [--window 250]
+
+``--by-scene`` (datasets only: needs the recorded steps): the same windows split by where the
+episode's cylinders started — at the task's nominal centres (the paper's scene) or placed
+elsewhere (``obstacles.train_placement=between``).
 
 ``--dips``: one line per run instead: the first episode its trailing training success
 reaches 90 %, the lowest it falls to after that (a collapse shows here), and its last value.
@@ -46,6 +51,17 @@ def phases(episodes: pl.DataFrame, metrics: pl.DataFrame, starts: list[int], win
     return pl.DataFrame(rows)
 
 
+def scene_kind(steps: pl.DataFrame, centres) -> pl.DataFrame:
+    """(episode, scene): "nominal" where the episode's first step has the cylinders at
+    ``centres`` (2 x 3, to 1e-4 m), else "placed"."""
+    first = steps.sort("episode", "step").group_by("episode", maintain_order=True).first()
+    pos = first["obstacle_pos"].to_numpy()  # (E, 2, 3)
+    import numpy as np
+
+    at = np.abs(pos - np.asarray(centres, dtype=float)[None]).max(axis=(1, 2)) <= 1e-4
+    return pl.DataFrame({"episode": first["episode"], "scene": np.where(at, "nominal", "placed")})
+
+
 def dips(episodes: pl.DataFrame, trail: int, reach: float = 0.9) -> dict:
     """First episode the trailing-``trail`` success mean reaches ``reach``, the lowest it falls
     to afterwards, and its final value (fractions; None where never reached)."""
@@ -62,6 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("runs", nargs="+", type=Path)
     ap.add_argument("--window", type=int, default=250, help="episodes per row (default 250)")
     ap.add_argument("--at", default=None, help="comma-separated first episodes of the rows (default: every window)")
+    ap.add_argument("--by-scene", action="store_true",
+                    help="split the windows by where the cylinders started (datasets only)")
     ap.add_argument("--dips", action="store_true", help="one line per run: first >= 90 %% success, worst dip after, final")
     ap.add_argument("--trail", type=int, default=150, help="--dips: trailing window, episodes (default 150)")
     a = ap.parse_args(argv)
@@ -73,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         print(f"error: --at must be comma-separated integers, got {a.at!r}", file=sys.stderr)
         return 2
-    ds = load([str(r) for r in a.runs], tables={"train": ["episodes", "metrics"]}, progress=False)
+    tables = ["episodes", "metrics"] + (["steps"] if a.by_scene else [])
+    ds = load([str(r) for r in a.runs], tables={"train": tables}, progress=False)
     for e in ds.errors:
         print(f"error: {e}", file=sys.stderr)
     if not ds.infos:
@@ -100,8 +119,20 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"error: {name}: no training episodes", file=sys.stderr)
                 continue
             at = starts if starts is not None else list(range(0, int(ep["episode"].max()) + 1, a.window))
-            print(f"\n{name} ({ds.infos[name].setting})\n")
-            print(phases(ep, me, at, a.window))
+            if not a.by_scene:
+                print(f"\n{name} ({ds.infos[name].setting})\n")
+                print(phases(ep, me, at, a.window))
+                continue
+            st = ds.steps.filter(pl.col("run") == name)
+            if st.height == 0:
+                print(f"error: {name}: --by-scene needs the recorded training steps (a dataset, not an export)",
+                      file=sys.stderr)
+                continue
+            kinds = ep.join(scene_kind(st, ds.infos[name].config["task"]["obstacles"]["centres"]), on="episode")
+            for kind in ("nominal", "placed"):
+                k = kinds.filter(pl.col("scene") == kind)
+                print(f"\n{name} ({ds.infos[name].setting}): cylinders {kind} — {k.height} episodes\n")
+                print(phases(k, me, at, a.window))
     return 2 if ds.errors else 0
 
 
