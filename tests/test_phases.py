@@ -39,3 +39,15 @@ def test_dips_finds_the_collapse(tmp_path):
     d = phases.dips(ep, trail=10)
     assert d["first"] == 18  # episodes 9..18 hold 9 successes: the first window at 90 %
     assert abs(d["worst after"] - 0.5) < 1e-9 and d["final"] == 1.0
+
+
+def test_scene_kind_tells_the_paper_scene_from_placed_cylinders():
+    import polars as pl
+
+    centres = [[0.9, -0.4, 0.3], [1.05, -0.3, 0.3]]
+    moved = [[0.5, -0.2, 0.3], [1.05, -0.3, 0.3]]
+    steps = pl.DataFrame({"episode": [0, 0, 1, 1], "step": [1, 0, 0, 1],
+                          "obstacle_pos": [centres, centres, moved, centres]},
+                         schema={"episode": pl.Int64, "step": pl.Int64, "obstacle_pos": pl.Array(pl.Float64, (2, 3))})
+    kinds = phases.scene_kind(steps, centres)
+    assert kinds.sort("episode")["scene"].to_list() == ["nominal", "placed"]  # by each episode's first step
