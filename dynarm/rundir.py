@@ -215,11 +215,17 @@ def read_config(run_dir: Path) -> dict:
             raise RunDirError(f"{path}: {e}") from None
         if not ok(v):
             raise RunDirError(f"{path}: {key}={v!r} must be {what}")
-    # Settings and task keys added later, read as what older runs did: the paper reading, the
-    # eager step math (torch.compile came later), recording on.
+    return fill_later_settings(c)
+
+
+def fill_later_settings(c: dict) -> dict:
+    """``c`` (a run config) with the settings and task and algorithm keys added after older
+    runs were recorded set, in place, to what those runs did: the paper reading, the eager
+    step math (torch.compile came later), recording on, and so on."""
     for key, value in LATER_SETTINGS.items():
         c.setdefault(key, value)
-    for task in (c.get("task"), c.get("eval", {}).get("task_config") if isinstance(c.get("eval"), dict) else None):
+    ev = c.get("eval")
+    for task in (c.get("task"), ev.get("task_config") if isinstance(ev, dict) else None):
         if isinstance(task, dict):
             fill_later_keys(task)
     if isinstance(c.get("algo"), dict):

@@ -91,9 +91,7 @@ def open_run(c: dict) -> dict | None:
     if not (run_dir / "config.yaml").is_file():
         raise rundir.RunDirError(f"resume=true but {run_dir} holds no run (no config.yaml)")
     rundir.check_files(run_dir)
-    diff = rundir.config_diff(rundir.read_config(run_dir), c)
-    if diff:
-        raise rundir.RunDirError(f"{run_dir} was run with another config: " + "; ".join(diff[:4]))
+    _check_same_config(run_dir, c)
     ckpt = run_dir / "checkpoints" / "latest.pt"
     return rundir.load_checkpoint(ckpt, rundir.config_identity(c)) if ckpt.exists() else None
 
@@ -104,11 +102,20 @@ def finished(c: dict) -> bool:
     run_dir = Path(c["run_dir"])
     if not (run_dir / "config.yaml").is_file() or not (run_dir / "checkpoints" / "final_agent.pt").is_file():
         return False
+    _check_same_config(run_dir, c)
+    return (run_dir / "eval" / "results.json").is_file() or not evaluates_at_end(c)
+
+
+def evaluates_at_end(c: dict) -> bool:
+    """Whether a run of ``c`` is evaluated right after its training."""
+    return bool(c["eval"]["at_end"] and c["eval"]["trials"] > 0)
+
+
+def _check_same_config(run_dir: Path, c: dict) -> None:
+    """RunDirError unless the run in ``run_dir`` was started with config ``c``."""
     diff = rundir.config_diff(rundir.read_config(run_dir), c)
     if diff:
         raise rundir.RunDirError(f"{run_dir} was run with another config: " + "; ".join(diff[:4]))
-    evaluated = (run_dir / "eval" / "results.json").is_file()
-    return evaluated or not (c["eval"]["at_end"] and c["eval"]["trials"] > 0)
 
 
 def train(c: dict) -> dict:
@@ -267,7 +274,7 @@ def main(cfg: DictConfig) -> None:
             print(f"{c['run_dir']}: trained and evaluated already; nothing to do (resume=auto)")
             return
         run_dir = train(c)["run_dir"]
-        if c["eval"]["at_end"] and c["eval"]["trials"] > 0:
+        if evaluates_at_end(c):
             from dynarm.evaluate import evaluate_run
 
             # auto: an evaluation cut short (files, no results.json) is set aside and run again

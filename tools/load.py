@@ -66,9 +66,8 @@ from dynarm.recording import (
     read_config,
     step_topic,
 )
-from dynarm.config import fill_later_keys
 from dynarm.readings import READINGS
-from dynarm.rundir import LATER_ALGO_KEYS, LATER_SETTINGS, RunDirError, problems
+from dynarm.rundir import RunDirError, fill_later_settings, problems
 from dynarm.rundir import read_config as read_run_config
 from dynarm.variants import variant_of
 
@@ -179,17 +178,7 @@ def _filled(c: dict) -> dict:
     """A copy of a run config with the keys added after older runs were recorded set to the
     values those runs had, as ``dynarm.rundir.read_config`` does (a config taken from an
     MCAP file gets the same setting as its config.yaml)."""
-    c = copy.deepcopy(c) if isinstance(c, dict) else {}
-    for key, value in LATER_SETTINGS.items():
-        c.setdefault(key, value)
-    ev = c.get("eval")
-    for task in (c.get("task"), ev.get("task_config") if isinstance(ev, dict) else None):
-        if isinstance(task, dict):
-            fill_later_keys(task)
-    if isinstance(c.get("algo"), dict):
-        for key, value in LATER_ALGO_KEYS.items():
-            c["algo"].setdefault(key, value)
-    return c
+    return fill_later_settings(copy.deepcopy(c) if isinstance(c, dict) else {})
 
 
 def _drop(c: dict, dotted: str) -> None:

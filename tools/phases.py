@@ -22,6 +22,7 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
 import polars as pl
 
 from .load import load
@@ -56,8 +57,6 @@ def scene_kind(steps: pl.DataFrame, centres) -> pl.DataFrame:
     ``centres`` (2 x 3, to 1e-4 m), else "placed"."""
     first = steps.sort("episode", "step").group_by("episode", maintain_order=True).first()
     pos = first["obstacle_pos"].to_numpy()  # (E, 2, 3)
-    import numpy as np
-
     at = np.abs(pos - np.asarray(centres, dtype=float)[None]).max(axis=(1, 2)) <= 1e-4
     return pl.DataFrame({"episode": first["episode"], "scene": np.where(at, "nominal", "placed")})
 
