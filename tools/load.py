@@ -66,7 +66,7 @@ from dynarm.recording import (
     read_config,
     step_topic,
 )
-from dynarm.readings import READINGS
+from dynarm.readings import READINGS, task_overrides
 from dynarm.rundir import RunDirError, fill_later_settings, problems
 from dynarm.rundir import read_config as read_run_config
 from dynarm.variants import variant_of
@@ -147,10 +147,13 @@ def polars_schema(table: str, *, arrays: bool = True) -> dict[str, pl.DataType]:
 # a run's training setting
 
 # The options a setting's label names, in this order: (config key, its default, the label's
-# words for another value). A run at every default is labelled by its reading alone.
+# words for another value). A run at every default is labelled by its reading alone; an
+# option its reading sets (reachable: wide targets) is named only when it differs from that.
 SETTING_OPTIONS: tuple[tuple[str, object, Callable[[object], str]], ...] = (
     ("task.obstacles.train_placement", "nominal", str),  # "between"
     ("task.obstacles.between_fraction", 1.0, lambda v: f"in {v:.0%} of episodes"),  # "between, in 50% of episodes"
+    ("task.target.train_region", "nominal", lambda v: f"{v} targets"),  # "wide targets"
+    ("task.start.train_half_range", 0.05, lambda v: f"starts ±{v:g} rad"),  # "starts ±0.25 rad"
     ("task.observation", "paper", lambda v: f"{v} obs"),  # "extended obs"
     ("task.done_outside_blend", False, lambda v: "R_done unblended"),  # R_done added after the beta blend
     ("algo.critic_layer_norm", False, lambda v: "critic LN"),
@@ -192,10 +195,12 @@ def _drop(c: dict, dotted: str) -> None:
 
 def _label(c: dict) -> str:
     c = _filled(c)
-    words = [str(c.get("reading", "paper"))]
+    reading = str(c.get("reading", "paper"))
+    words = [reading]
+    implied = {"task": task_overrides(reading)} if reading in READINGS else {}
     for key, default, say in SETTING_OPTIONS:
-        v = _get(c, key)
-        if v is not None and v != default:
+        v, by_reading = _get(c, key), _get(implied, key)
+        if v is not None and v != (default if by_reading is None else by_reading):
             words.append(say(v))
     episodes, budget = c.get("episodes"), _get(c, "task.train_episodes")
     if episodes is not None and budget is not None and episodes != budget:

@@ -29,7 +29,7 @@ import polars as pl
 from dynarm.rundir import RunDirError, read_config
 
 from .load import find_runs, setting_hash, setting_order, settings_of
-from .tables import VARIANT_ORDER
+from .tables import SETTING_NOTE, VARIANT_ORDER
 
 ROW_KEYS = ("success_pct", "collision_pct", "timeout_pct", "avg_reward", "avg_steps", "avg_reward_success",
             "avg_steps_success")
@@ -117,10 +117,8 @@ def suite_summary(df: pl.DataFrame, baselines: dict) -> str:
     sets = [s for s in _set_order(df, baselines)]
     lines = ["# The evaluation suite across runs", "",
              "Success % per set (500 seeded trials each unless said). Baselines need no training; "
-             "policies: mean over seeds [min–max] (n seeds) of one task, training setting, algorithm and variant; "
-             "runs are pooled only within one setting: the reading, then each option changed from its default "
-             "(obstacle train placement, observation, critic LN, ups = updates per env step, episodes when not the "
-             "task's budget), with #<hash> where runs of one label were trained otherwise in another way.", "",
+             "policies: mean over seeds [min–max] (n seeds) of one task, training setting, algorithm and variant. "
+             + SETTING_NOTE, "",
              "| Policy | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
     for key, label in BASELINE_NAMES.items():
         cells = [_cell(baselines[s]["controllers"][key]["success_pct"]) if s in baselines else "–" for s in sets]
