@@ -65,6 +65,21 @@ def test_reachable(default):
     assert setting_of(_with(default, reading="reachable", task__target__train_region="wide")) == "reachable"
 
 
+def test_a_reading_given_by_hand_is_labelled_and_pooled_as_that_reading(default):
+    varied = {f"task__{k.replace('.', '__')}": v
+              for k, v in (("done_outside_blend", True), ("obstacles.train_placement", "between"),
+                           ("obstacles.between_fraction", 0.5), ("target.train_region", "wide"),
+                           ("start.train_half_range", 0.25))}
+    named, by_hand = _with(default, reading="varied", **varied), _with(default, **varied)
+    assert setting_of(named) == setting_of(by_hand) == "varied"
+    assert setting_hash(named) == setting_hash(by_hand)
+    assert settings_of({"a": named, "b": _as_improved(by_hand)}) == {"a": "varied", "b": "varied"}
+    assert setting_of(_with(by_hand, task__observation="extended")) == "varied, extended obs"
+    # one parameter short of the reading: the paper reading with options
+    short = _with(default, **{k: v for k, v in varied.items() if k != "task__start__train_half_range"})
+    assert setting_of(short) == "paper, between, in 50% of episodes, wide targets, R_done unblended"
+
+
 def test_options_are_named_in_a_fixed_order(default):
     c = _with(default, task__obstacles__train_placement="between", task__observation="extended")
     assert setting_of(c) == "paper, between, extended obs"
@@ -72,9 +87,9 @@ def test_options_are_named_in_a_fixed_order(default):
               task__observation="extended", task__obstacles__train_placement="between", reading="reachable",
               task__target__train_region="wide")
     assert setting_of(c) == "reachable, between, extended obs, critic LN, ups 0.5, 4000 ep"
-    c = _with(default, task__obstacles__train_placement="between", task__obstacles__between_fraction=0.5,
-              task__target__train_region="wide", task__start__train_half_range=0.25, task__done_outside_blend=True)
-    assert setting_of(c) == "paper, between, in 50% of episodes, wide targets, starts ±0.25 rad, R_done unblended"
+    c = _with(default, task__obstacles__train_placement="between", task__target__train_region="wide",
+              task__start__train_half_range=0.25, task__done_outside_blend=True)
+    assert setting_of(c) == "paper, between, wide targets, starts ±0.25 rad, R_done unblended"
     assert setting_of(_with(default, train__updates_per_step=1)) == "paper"  # 1 == the default 1.0
     assert setting_of(_with(default, episodes=default["task"]["train_episodes"])) == "paper"
 

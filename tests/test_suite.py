@@ -163,7 +163,7 @@ def test_reachable_reading_sets_the_options_and_the_env_uses_them():
     from dynarm.task import make_env
     from dynarm.task.geometry import start_clearance
 
-    assert READINGS == ("paper", "reachable") and task_overrides("paper") == {}
+    assert READINGS == ("paper", "reachable", "varied") and task_overrides("paper") == {}
     over = task_overrides("reachable")
     cfg = apply_overrides(load_task_config("DynArmEnv1"), over)
     assert cfg["reward"]["avoid"] == "bounded" and cfg["target"]["train_region"] == "wide"
@@ -327,6 +327,34 @@ def test_between_fraction_mixes_the_paper_scene_with_placed_cylinders():
             env.close()
     assert share[1.0] <= 0.05  # only the rare fallback
     assert 0.35 <= share[0.5] <= 0.65  # about half the episodes keep the paper's scene
+
+
+def test_varied_reading_varies_the_training_scenes_and_keeps_the_collision_penalty_whole():
+    from dynarm.task import make_env
+    from dynarm.task.rewards import reward_table
+
+    cfg = apply_overrides(load_task_config("DynArmEnv2"), task_overrides("varied"))
+    assert {t.name: t.blend for t in reward_table(cfg)}["R_done"] == "outside"
+    assert {t.name: t.blend for t in reward_table(CFG)}["R_done"] == "beta"  # the paper reading blends it
+    env = make_env("DynArmEnv2", task_config=cfg)
+    try:
+        nominal = torch.tensor(cfg["obstacles"]["centres"])
+        q0 = torch.tensor(cfg["start"]["q"])
+        env.reset(seed=2)
+        at_nominal, targets, starts = 0, [], []
+        for _ in range(60):
+            env.reset()
+            at_nominal += bool(torch.allclose(env.obstacle_pos[0].cpu(), nominal))
+            targets.append(env.target[0].cpu().clone())
+            starts.append(env.agent.robot.get_qpos()[0].cpu().clone())
+        targets, starts = torch.stack(targets), torch.stack(starts)
+        lo, hi = (torch.tensor(v) for v in cfg["target"]["wide_box"])
+        assert 0.3 <= at_nominal / 60 <= 0.7  # about half the episodes keep the paper's scene
+        assert ((targets >= lo - 1e-6) & (targets <= hi + 1e-6)).all() and targets.std(0)[:2].min() > 0.1
+        spread = (starts - q0).abs()
+        assert spread.max() <= 0.25 + 1e-6 and spread.max() > 0.1  # wider than the paper reading's ±0.05
+    finally:
+        env.close()
 
 
 def test_a_policy_exported_before_the_ensemble_networks_loads_as_the_same_function():

@@ -488,6 +488,17 @@ def test_reading_reachable_names_the_run_and_sets_the_task(tmp_path):
     assert p.returncode != 0 and "reading" in p.stderr
 
 
+def test_reading_varied_names_the_run_and_trains_on_varied_scenes(tmp_path):
+    train(tmp_path, *TINY, "reading=varied")
+    run = one_run(tmp_path)
+    assert run.name.startswith("DynArmEnv1-varied-sac-improved-s0")
+    c = yaml.safe_load((run / "config.yaml").read_text())
+    t = c["task"]
+    assert c["reading"] == "varied" and t["done_outside_blend"] and t["target"]["train_region"] == "wide"
+    assert t["obstacles"]["train_placement"] == "between" and t["obstacles"]["between_fraction"] == 0.5
+    assert c["eval"]["task_config"]["done_outside_blend"]  # the evaluation reports the run's own reward
+
+
 def test_resume_auto_starts_continues_or_skips(tmp_path):
     """resume=auto: a sweep can be started again as it is, session after session."""
     args = ("episodes=3", "seed=0", "eval.trials=2", "resume=auto")

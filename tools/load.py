@@ -193,9 +193,30 @@ def _drop(c: dict, dotted: str) -> None:
         node.pop(leaf, None)
 
 
+def _leaves(d: dict, prefix: str = ""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _leaves(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+def _reading(c: dict) -> str:
+    """The run's reading; a paper-reading run that was given every task parameter of another
+    reading by hand is labelled by that reading (trained alike, it pools with its runs)."""
+    reading = str(c.get("reading", "paper"))
+    if reading != "paper":
+        return reading
+    for other in READINGS:
+        over = task_overrides(other)
+        if over and all(_get(c, f"task.{k}") == v for k, v in _leaves(over)):
+            return other
+    return reading
+
+
 def _label(c: dict) -> str:
     c = _filled(c)
-    reading = str(c.get("reading", "paper"))
+    reading = _reading(c)
     words = [reading]
     implied = {"task": task_overrides(reading)} if reading in READINGS else {}
     for key, default, say in SETTING_OPTIONS:
