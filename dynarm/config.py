@@ -90,7 +90,7 @@ def load_task_config(name: str, overrides: dict[str, Any] | None = None) -> dict
 
 def apply_overrides(defaults: dict, overrides: dict[str, Any]) -> dict:
     cfg = copy.deepcopy(defaults)
-    for key, value in _flatten(overrides).items():
+    for key, value in flatten_keys(overrides).items():
         if key == "name":
             if value != cfg["name"]:
                 raise ConfigError(f"task name {value!r} does not match config {cfg['name']!r}")
@@ -117,7 +117,7 @@ def fill_later_keys(cfg: dict) -> dict:
 
 def validate(cfg: dict) -> None:
     """Choices and ranges on a whole config (also run on configs read back from runs)."""
-    flat = _flatten(cfg)
+    flat = flatten_keys(cfg)
     for key, allowed in CHOICES.items():
         if flat[key] not in allowed:
             raise ConfigError(f"task parameter {key}={flat[key]!r} must be one of {', '.join(allowed)}")
@@ -138,12 +138,13 @@ def validate(cfg: dict) -> None:
         raise ConfigError(f"dt={flat['dt']} must be a whole number of physics steps at sim_freq={flat['sim_freq']}")
 
 
-def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
+def flatten_keys(d: dict, prefix: str = "") -> dict[str, Any]:
+    """A nested config as ``{"a.b.c": leaf}``."""
     out = {}
     for k, v in d.items():
         key = f"{prefix}{k}"
         if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
+            out.update(flatten_keys(v, key + "."))
         else:
             out[key] = v
     return out

@@ -9,6 +9,8 @@ docs/traditional.md.
 
 from __future__ import annotations
 
+import copy
+import functools
 from pathlib import Path
 
 import yaml
@@ -17,10 +19,16 @@ READINGS_DIR = Path(__file__).resolve().parent / "conf" / "reading"
 READINGS = tuple(sorted(p.stem for p in READINGS_DIR.glob("*.yaml")))
 
 
+@functools.cache
+def _read(name: str) -> dict:
+    # read once per process: setting labels ask for every reading of every run they name
+    return yaml.safe_load((READINGS_DIR / f"{name}.yaml").read_text()).get("task", {})
+
+
 def task_overrides(name: str) -> dict:
     """The task parameters reading ``name`` sets (nested, as ``apply_overrides`` takes them)."""
     from dynarm.config import ConfigError
 
     if name not in READINGS:
         raise ConfigError(f"unknown reading {name!r}; available: {', '.join(READINGS)}")
-    return yaml.safe_load((READINGS_DIR / f"{name}.yaml").read_text()).get("task", {})
+    return copy.deepcopy(_read(name))  # a copy: callers may change it

@@ -66,6 +66,7 @@ from dynarm.recording import (
     read_config,
     step_topic,
 )
+from dynarm.config import flatten_keys
 from dynarm.readings import READINGS, task_overrides
 from dynarm.rundir import RunDirError, fill_later_settings, problems
 from dynarm.rundir import read_config as read_run_config
@@ -193,14 +194,6 @@ def _drop(c: dict, dotted: str) -> None:
         node.pop(leaf, None)
 
 
-def _leaves(d: dict, prefix: str = ""):
-    for k, v in d.items():
-        if isinstance(v, dict):
-            yield from _leaves(v, f"{prefix}{k}.")
-        else:
-            yield f"{prefix}{k}", v
-
-
 def _reading(c: dict) -> str:
     """The run's reading; a paper-reading run that was given every task parameter of another
     reading by hand is labelled by that reading (trained alike, it pools with its runs)."""
@@ -209,7 +202,7 @@ def _reading(c: dict) -> str:
         return reading
     for other in READINGS:
         over = task_overrides(other)
-        if over and all(_get(c, f"task.{k}") == v for k, v in _leaves(over)):
+        if over and all(_get(c, f"task.{k}") == v for k, v in flatten_keys(over).items()):
             return other
     return reading
 
