@@ -2,7 +2,7 @@
 # Every key here can be overridden on the command line; unknown keys are refused.
 defaults:
   - task: DynArmEnv2          # tasks/<name>.yaml: every task parameter (task.reward.delta=..., ...)
-  - reading: paper            # dynarm/conf/reading/{paper,reachable}.yaml: which reading of the task
+  - reading: paper            # dynarm/conf/reading/{paper,reachable,varied}.yaml: which reading of the task
   - algo: sac                 # dynarm/conf/algo/{sac,ddpg}.yaml: hyper-parameters
   - _self_
   - override hydra/job_logging: disabled
