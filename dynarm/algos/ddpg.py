@@ -1,7 +1,9 @@
 """Deep Deterministic Policy Gradient (Lillicrap et al. 2016), CleanRL-style.
 
-The paper we reproduce gives no hyper-parameters; these are the usual ones (CleanRL
-defaults, but Adam 3e-4 for both nets), all fields of `DDPGConfig`:
+The paper we reproduce gives no hyper-parameters; these are the usual ones (CleanRL's
+defaults except ``policy_frequency``: CleanRL delays the actor and target updates to every
+second critic step, TD3's trick; here they follow every critic step, as in the original
+DDPG), all fields of `DDPGConfig`:
 
     hidden            (256, 256)  MLP widths, ReLU, for the actor and the critic
     actor_lr          3e-4        Adam

@@ -1,7 +1,8 @@
 """Soft Actor-Critic (Haarnoja et al. 2018, "SAC v2": twin critics, learned temperature).
 
-The paper we reproduce gives no hyper-parameters; these are the usual ones (CleanRL /
-Stable-Baselines3 defaults), all fields of `SACConfig`:
+The paper we reproduce gives no hyper-parameters; these are the usual ones
+(Stable-Baselines3's defaults; CleanRL's too, except its critic rate 1e-3 and its actor
+updates delayed to every second step), all fields of `SACConfig`:
 
     hidden           (256, 256)  MLP widths, ReLU, for the actor and each critic
     actor_lr         3e-4        Adam

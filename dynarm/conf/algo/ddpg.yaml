@@ -1,4 +1,5 @@
-# DDPG hyper-parameters (the paper gives none): CleanRL defaults.
+# DDPG hyper-parameters (the paper gives none): CleanRL defaults, except policy_frequency
+# (CleanRL: 2, TD3's delayed update; 1 here, as in the original DDPG).
 # See dynarm/algos/ddpg.py for what each one does.
 name: ddpg
 hidden: [256, 256]

@@ -1,4 +1,5 @@
-# SAC hyper-parameters (the paper gives none): CleanRL / Stable-Baselines3 defaults.
+# SAC hyper-parameters (the paper gives none): Stable-Baselines3 defaults (CleanRL's, except
+# its critic rate 1e-3 and its actor updates delayed to every second step).
 # See dynarm/algos/sac.py for what each one does.
 name: sac
 hidden: [256, 256]
