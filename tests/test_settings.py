@@ -87,6 +87,8 @@ def test_options_are_named_in_a_fixed_order(default):
               task__observation="extended", task__obstacles__train_placement="between", reading="reachable",
               task__target__train_region="wide")
     assert setting_of(c) == "reachable, between, extended obs, critic LN, ups 0.5, 4000 ep"
+    assert setting_of(_with(default, train__buffer_action="executed")) == "paper, executed actions stored"
+    assert setting_of(_with(default, train__buffer_action="policy")) == "paper"
     c = _with(default, task__obstacles__train_placement="between", task__target__train_region="wide",
               task__start__train_half_range=0.25, task__done_outside_blend=True)
     assert setting_of(c) == "paper, between, wide targets, starts ±0.25 rad, R_done unblended"
