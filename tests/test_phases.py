@@ -51,3 +51,27 @@ def test_scene_kind_tells_the_paper_scene_from_placed_cylinders():
                          schema={"episode": pl.Int64, "step": pl.Int64, "obstacle_pos": pl.Array(pl.Float64, (2, 3))})
     kinds = phases.scene_kind(steps, centres)
     assert kinds.sort("episode")["scene"].to_list() == ["nominal", "placed"]  # by each episode's first step
+
+
+def test_actions_measures_size_speed_and_alignment_with_ik():
+    import polars as pl
+
+    ik = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    steps = pl.DataFrame({
+        "episode": [0, 0, 1, 1],
+        "action": [[0.5] + [0.0] * 5, [1.0] + [0.0] * 5, [0.0, 0.5] + [0.0] * 4, [0.0] * 6],
+        "qdot": [[0.5] + [0.0] * 5, [1.0] + [0.0] * 5, [0.0, 0.3, 0.4] + [0.0] * 3, [0.0] * 6],
+        "qdot_inv": [ik] * 4,
+    })
+    table = phases.actions(steps, [0, 1], 1)
+    assert table["episodes"].to_list() == ["0–0", "1–1"]
+    assert table["|a|"].to_list() == [0.75, 0.25]
+    assert table["|qdot| rad/s"].to_list() == [0.75, 0.25]
+    # episode 0 points where IK does; episode 1 at right angles (its zero action is left out)
+    assert table["cos(a, qdot_inv)"].to_list() == [1.0, 0.0]
+
+
+def test_actions_option_needs_recorded_steps(tmp_path, capsys):
+    run = write_run(tmp_path, variant="improved", train_episodes=12, train_returns=[0.0] * 12)
+    assert phases.main([str(run), "--actions", "--window", "6"]) == 0
+    assert "cos(a, qdot_inv)" in capsys.readouterr().out

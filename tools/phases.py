@@ -5,10 +5,17 @@ closest approach to an obstacle — the numbers behind "it learned the crash, th
     python -m dynarm.tools.phases RUN... [--window 250] [--at 0,500,1000,...]
     python -m dynarm.tools.phases RUN... --dips [--trail 150]
     python -m dynarm.tools.phases datasets/<run>... --by-scene [--window 250]
+    python -m dynarm.tools.phases datasets/<run>... --actions [--window 250]
 
 ``--by-scene`` (datasets only: needs the recorded steps): the same windows split by where the
 episode's cylinders started — at the task's nominal centres (the paper's scene) or placed
 elsewhere (``obstacles.train_placement=between``).
+
+``--actions`` (datasets only): per window, what the actor did at each training step — the
+mean size of its action |a| (the norm over the six joints, actions in [-1, 1]), the mean
+executed joint speed |qdot| (rad/s), and the median cosine between the action and the IK
+velocity qdot_inv (1: the actor points where IK would; a collapse that stalls short of the
+target shows as small actions turned away from it).
 
 ``--dips``: one line per run instead: the first episode its trailing training success
 reaches 90 %, the lowest it falls to after that (a collapse shows here), and its last value.
@@ -61,6 +68,25 @@ def scene_kind(steps: pl.DataFrame, centres) -> pl.DataFrame:
     return pl.DataFrame({"episode": first["episode"], "scene": np.where(at, "nominal", "placed")})
 
 
+def actions(steps: pl.DataFrame, starts: list[int], window: int) -> pl.DataFrame:
+    """One row per window of training episodes: mean |a|, mean |qdot| and the median cosine
+    of a and qdot_inv over the window's steps (steps where either is zero are left out of the
+    cosine)."""
+    rows = []
+    for lo in starts:
+        s = steps.filter(pl.col("episode").is_between(lo, lo + window, closed="left"))
+        if s.height == 0:
+            continue
+        a, qdot, ik = (np.asarray(s[k].to_list(), dtype=float) for k in ("action", "qdot", "qdot_inv"))
+        na, nik = np.linalg.norm(a, axis=1), np.linalg.norm(ik, axis=1)
+        ok = (na > 0) & (nik > 0)
+        cos = (a[ok] * ik[ok]).sum(1) / (na[ok] * nik[ok])
+        rows.append({"episodes": f"{lo}–{lo + window - 1}", "steps": s.height, "|a|": na.mean(),
+                     "|qdot| rad/s": np.linalg.norm(qdot, axis=1).mean(),
+                     "cos(a, qdot_inv)": float(np.median(cos)) if cos.size else None})
+    return pl.DataFrame(rows)
+
+
 def dips(episodes: pl.DataFrame, trail: int, reach: float = 0.9) -> dict:
     """First episode the trailing-``trail`` success mean reaches ``reach``, the lowest it falls
     to afterwards, and its final value (fractions; None where never reached)."""
@@ -79,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--at", default=None, help="comma-separated first episodes of the rows (default: every window)")
     ap.add_argument("--by-scene", action="store_true",
                     help="split the windows by where the cylinders started (datasets only)")
+    ap.add_argument("--actions", action="store_true",
+                    help="per window: action size, executed speed, alignment with IK (datasets only)")
     ap.add_argument("--dips", action="store_true", help="one line per run: first >= 90 %% success, worst dip after, final")
     ap.add_argument("--trail", type=int, default=150, help="--dips: trailing window, episodes (default 150)")
     a = ap.parse_args(argv)
@@ -90,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         print(f"error: --at must be comma-separated integers, got {a.at!r}", file=sys.stderr)
         return 2
-    tables = ["episodes", "metrics"] + (["steps"] if a.by_scene else [])
+    tables = ["episodes", "metrics"] + (["steps"] if a.by_scene or a.actions else [])
     ds = load([str(r) for r in a.runs], tables={"train": tables}, progress=False)
     for e in ds.errors:
         print(f"error: {e}", file=sys.stderr)
@@ -118,14 +146,18 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"error: {name}: no training episodes", file=sys.stderr)
                 continue
             at = starts if starts is not None else list(range(0, int(ep["episode"].max()) + 1, a.window))
-            if not a.by_scene:
+            if not (a.by_scene or a.actions):
                 print(f"\n{name} ({ds.infos[name].setting})\n")
                 print(phases(ep, me, at, a.window))
                 continue
-            st = ds.steps.filter(pl.col("run") == name)
+            st = ds.steps.filter((pl.col("run") == name) & (pl.col("split") == "train"))
             if st.height == 0:
-                print(f"error: {name}: --by-scene needs the recorded training steps (a dataset, not an export)",
-                      file=sys.stderr)
+                print(f"error: {name}: --by-scene and --actions need the recorded training steps (a dataset, "
+                      "not an export)", file=sys.stderr)
+                continue
+            if a.actions:
+                print(f"\n{name} ({ds.infos[name].setting}): actions\n")
+                print(phases(ep, me, at, a.window).join(actions(st, at, a.window), on="episodes", how="left"))
                 continue
             kinds = ep.join(scene_kind(st, ds.infos[name].config["task"]["obstacles"]["centres"]), on="episode")
             for kind in ("nominal", "placed"):
