@@ -21,6 +21,8 @@ import torch
 import yaml
 
 from dynarm.arm import ee_position, forward_kinematics
+from dynarm.config import flatten_keys
+from dynarm.readings import task_overrides
 from dynarm.recording import RunRecorder
 
 Q0 = np.array([0.3, 0.2, 0.5, 0.0, 0.4, 0.0])
@@ -173,12 +175,16 @@ def write_run(
     overrides: dict | None = None,
 ) -> Path:
     """Write one run directory (config.yaml + mcap/train-*.mcap + mcap/eval-*.mcap);
-    ``overrides``: dotted config keys to set (e.g. ``{"reading": "reachable"}``)."""
+    ``overrides``: dotted config keys to set (e.g. ``{"reading": "reachable"}``, which sets
+    the reading's task parameters too)."""
     returns = np.asarray(train_returns if train_returns is not None else learning_curve(train_episodes), float)
     n = len(returns)
     run = Path(root) / (name or f"{task}-{algo}-{variant}-s{seed}")
     (run / "mcap").mkdir(parents=True, exist_ok=False)
-    cfg = set_keys(config(task, algo, variant, seed, n, dt), overrides)
+    cfg = config(task, algo, variant, seed, n, dt)
+    if overrides and "reading" in overrides:  # the reading's task parameters, as training sets them
+        cfg = set_keys(cfg, flatten_keys(task_overrides(overrides["reading"]), "task."))
+    cfg = set_keys(cfg, overrides)
     (run / "config.yaml").write_text(yaml.safe_dump(cfg))
     succ = success_fn or (lambda i: returns[i] > 0)
     with RunRecorder(run / "mcap", "train", cfg) as rec:

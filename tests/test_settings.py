@@ -61,8 +61,9 @@ def test_the_default_config_is_paper(default):
 def test_reachable(default):
     assert setting_of(rundir.read_config(REACHABLE_RUN)) == "reachable"
     # an option the reading sets is named when a run differs from the reading, not from the paper
-    assert setting_of(_with(default, reading="reachable")) == "reachable, nominal targets"
-    assert setting_of(_with(default, reading="reachable", task__target__train_region="wide")) == "reachable"
+    assert setting_of(_with(default, reading="reachable")) == "reachable, nominal targets, paper R_avoid"
+    assert setting_of(_with(default, reading="reachable", task__target__train_region="wide",
+                            task__reward__avoid="bounded")) == "reachable"
 
 
 def test_a_reading_given_by_hand_is_labelled_and_pooled_as_that_reading(default):
@@ -85,10 +86,12 @@ def test_options_are_named_in_a_fixed_order(default):
     assert setting_of(c) == "paper, between, extended obs"
     c = _with(default, train__updates_per_step=0.5, algo__critic_layer_norm=True, episodes=4000,
               task__observation="extended", task__obstacles__train_placement="between", reading="reachable",
-              task__target__train_region="wide")
+              task__target__train_region="wide", task__reward__avoid="bounded")
     assert setting_of(c) == "reachable, between, extended obs, critic LN, ups 0.5, 4000 ep"
     assert setting_of(_with(default, train__buffer_action="executed")) == "paper, executed actions stored"
     assert setting_of(_with(default, train__buffer_action="policy")) == "paper"
+    assert setting_of(_with(default, task__reward__avoid="bounded")) == "paper, bounded R_avoid"
+    assert setting_of(_with(default, reading="reachable", task__reward__avoid="bounded")) == "reachable, nominal targets"
     c = _with(default, task__obstacles__train_placement="between", task__target__train_region="wide",
               task__start__train_half_range=0.25, task__done_outside_blend=True)
     assert setting_of(c) == "paper, between, wide targets, starts ±0.25 rad, R_done unblended"
@@ -256,7 +259,8 @@ def test_suite_table_pools_by_setting(default, tmp_path):
 
     lr = _with(default, algo__actor_lr=1e-3)
     runs = {"paper-imp": (_as_improved(default), 4), "paper-trad": (default, 0),
-            "reach-imp": (_as_improved(_with(default, reading="reachable", task__target__train_region="wide")), 2), "lr-imp": (_as_improved(lr), 1)}
+            "reach-imp": (_as_improved(_with(default, reading="reachable", task__target__train_region="wide",
+                                               task__reward__avoid="bounded")), 2), "lr-imp": (_as_improved(lr), 1)}
     for name, (c, k) in runs.items():
         run = tmp_path / "runs" / name
         (run / "suite").mkdir(parents=True)

@@ -157,6 +157,7 @@ SETTING_OPTIONS: tuple[tuple[str, object, Callable[[object], str]], ...] = (
     ("task.start.train_half_range", 0.05, lambda v: f"starts ±{v:g} rad"),  # "starts ±0.25 rad"
     ("task.observation", "paper", lambda v: f"{v} obs"),  # "extended obs"
     ("task.done_outside_blend", False, lambda v: "R_done unblended"),  # R_done added after the beta blend
+    ("task.reward.avoid", "paper", lambda v: f"{v} R_avoid"),  # "bounded R_avoid": 0 beyond d_b
     ("algo.critic_layer_norm", False, lambda v: "critic LN"),
     ("train.updates_per_step", 1.0, lambda v: f"ups {v:g}"),  # "ups 0.5"
     ("train.buffer_action", "policy", lambda v: f"{v} actions stored"),  # "executed actions stored"
