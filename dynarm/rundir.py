@@ -68,7 +68,6 @@ def _is_number(v) -> bool:
 # Run settings added after runs were first recorded, with the value those older runs had.
 LATER_SETTINGS = {"reading": "paper", "compile": False, "record": True}
 LATER_ALGO_KEYS = {"critic_layer_norm": False}
-LATER_TRAIN_KEYS = {"buffer_action": "policy"}
 # (A run is resumed on the commit it started on: a checkpoint's config identity is that of
 # its config.yaml as written, which a later key changes.)
 
@@ -91,7 +90,6 @@ SETTINGS = {
     "train.buffer_size": (lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
     "train.learning_starts": (lambda v: _is_int(v) and v >= 0, "an integer >= 0"),
     "train.updates_per_step": (lambda v: _is_number(v) and 0 <= v <= 64, "a number in [0, 64]"),
-    "train.buffer_action": (lambda v: v in ("policy", "executed"), "policy or executed"),
     "train.checkpoint_every": (lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
     "train.metrics_every": (lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
     "eval.trials": (lambda v: _is_int(v) and v >= 0, "an integer >= 0"),
@@ -233,9 +231,6 @@ def fill_later_settings(c: dict) -> dict:
     if isinstance(c.get("algo"), dict):
         for key, value in LATER_ALGO_KEYS.items():
             c["algo"].setdefault(key, value)
-    if isinstance(c.get("train"), dict):
-        for key, value in LATER_TRAIN_KEYS.items():
-            c["train"].setdefault(key, value)
     return c
 
 

@@ -128,7 +128,6 @@ def train(c: dict) -> dict:
     from dynarm.recording import NullRecorder, RunRecorder
     from dynarm.rollout import Episodes
     from dynarm.task import make_env
-    from dynarm.task.guidance import executed_action
     from dynarm.task.rewards import guidance_rate
 
     torch.set_num_threads(c["torch_threads"])
@@ -191,11 +190,8 @@ def train(c: dict) -> dict:
         next_obs, reward, terminated, truncated, info = env.step(action)
         global_step += n
         # next_obs is the real last observation even when the episode ends: the reset below
-        # writes into a copy of it, and the buffer copies what it stores. Stored as its action:
-        # the actor's, or what moved the arm (under guidance, its blend with IK at this rate).
-        stored = action if train_cfg["buffer_action"] == "policy" else executed_action(
-            info["action"], info["qdot_inv"], info["rate"], guidance=task["guidance"], a_max=task["a_max"]).to(device)
-        buffer.add(obs.to(device), stored, reward.to(device), next_obs.to(device), terminated.to(device))
+        # writes into a copy of it, and the buffer copies what it stores.
+        buffer.add(obs.to(device), action, reward.to(device), next_obs.to(device), terminated.to(device))
         # update
         if global_step >= train_cfg["learning_starts"] and len(buffer) >= agent.cfg.batch_size:
             update_credit += train_cfg["updates_per_step"] * n

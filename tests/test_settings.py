@@ -88,8 +88,6 @@ def test_options_are_named_in_a_fixed_order(default):
               task__observation="extended", task__obstacles__train_placement="between", reading="reachable",
               task__target__train_region="wide", task__reward__avoid="bounded")
     assert setting_of(c) == "reachable, between, extended obs, critic LN, ups 0.5, 4000 ep"
-    assert setting_of(_with(default, train__buffer_action="executed")) == "paper, executed actions stored"
-    assert setting_of(_with(default, train__buffer_action="policy")) == "paper"
     assert setting_of(_with(default, task__reward__avoid="bounded")) == "paper, bounded R_avoid"
     assert setting_of(_with(default, reading="reachable", task__reward__avoid="bounded")) == "reachable, nominal targets"
     c = _with(default, task__obstacles__train_placement="between", task__target__train_region="wide",

@@ -123,25 +123,6 @@ def test_guided_execution_matches_the_formula_per_env(guided):
     assert bool(((q_next >= q_min) & (q_next <= q_max)).all())
 
 
-@pytest.mark.parametrize("guided", [True, False])
-def test_executed_action_gives_the_same_step_at_every_rate(guided):
-    # What a transition stores under train.buffer_action=executed: executed by the policy
-    # alone (rate 1), it moves the arm exactly as the guided blend did at any rate.
-    q, a, qdot_inv, d_tar, rate = _execution_inputs(2)
-    a_max = 2.0
-    qdot_inv = qdot_inv * a_max  # as dls_velocity scales it: no joint above a_max
-    kw = dict(guidance=guided, a_max=a_max, delta=0.1, dt=0.05, q_min=arm.Q_MIN.float(), q_max=arm.Q_MAX.float())
-    executed = guidance.executed_action(a, qdot_inv, rate, guidance=guided, a_max=a_max)
-    assert bool((executed.abs() <= 1).all())
-    if guided:
-        assert not torch.allclose(executed, a)
-    else:
-        assert torch.equal(executed, a)
-    as_blended = guidance.next_q(q, a, qdot_inv, d_tar, rate, **kw)
-    as_executed = guidance.next_q(q, executed, qdot_inv, d_tar, torch.ones(N), **kw)
-    assert torch.allclose(as_blended, as_executed, atol=1e-6)
-
-
 def test_guided_execution_clips_at_the_joint_limits():
     _, _, qdot_inv, d_tar, rate = _execution_inputs(1)
     q = arm.Q_MAX.float().expand(N, 6).clone()

@@ -323,22 +323,6 @@ def switch_runs(tmp_path_factory) -> dict[str, list[dict]]:
     return out
 
 
-@pytest.mark.parametrize("buffer_action", ["policy", "executed"])
-def test_buffer_stores_the_policy_or_the_executed_action(tmp_path, buffer_action):
-    from dynarm.task.guidance import executed_action
-
-    train(tmp_path, *TINY, "variant=guidance_only", "train.checkpoint_every=3", f"train.buffer_action={buffer_action}")
-    run = one_run(tmp_path)
-    steps = train_steps(run)
-    stored = torch.load(run / "checkpoints" / "latest.pt", weights_only=False)["buffer"]["action"]
-    assert stored.shape == (len(steps), 6)
-    t = {k: torch.tensor([s[k] for s in steps]) for k in ("action", "qdot_inv", "rate")}
-    executed = executed_action(t["action"], t["qdot_inv"], t["rate"], guidance=True, a_max=1.0)
-    assert not torch.allclose(executed, t["action"], atol=1e-3)  # early episodes are mostly IK
-    expect = t["action"] if buffer_action == "policy" else executed
-    assert torch.allclose(stored, expect, atol=1e-5)
-
-
 def _r_t(s: dict) -> float:
     return s["R_target"] + s["R_avoid"] + s["R_done"]
 

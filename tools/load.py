@@ -160,7 +160,6 @@ SETTING_OPTIONS: tuple[tuple[str, object, Callable[[object], str]], ...] = (
     ("task.reward.avoid", "paper", lambda v: f"{v} R_avoid"),  # "bounded R_avoid": 0 beyond d_b
     ("algo.critic_layer_norm", False, lambda v: "critic LN"),
     ("train.updates_per_step", 1.0, lambda v: f"ups {v:g}"),  # "ups 0.5"
-    ("train.buffer_action", "policy", lambda v: f"{v} actions stored"),  # "executed actions stored"
 )
 # Left out of the setting's hash: what does not change what a run learns, and what the
 # variant itself sets (improved and traditional runs of one setting share it).

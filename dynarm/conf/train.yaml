@@ -27,8 +27,6 @@ train:
   buffer_size: 1000000
   learning_starts: 5000       # env steps of uniform random actions before the first update
   updates_per_step: 1.0       # gradient updates per env step (fractions accumulate)
-  buffer_action: policy       # what a transition stores as its action: policy (the actor's output) |
-                              # executed (under guidance, the blend with IK that was executed; docs/stability.md)
   checkpoint_every: 100       # episodes between checkpoints; the train MCAP file rotates there too
   metrics_every: 10           # episodes between /train/metrics records
 

@@ -1,5 +1,4 @@
-"""The executed joint step: the policy's action, alone or guided by the IK velocity, and
-the action that stands for what was executed.
+"""The executed joint step: the policy's action, alone or guided by the IK velocity.
 
 Traditional execution ``qdot = a a_max``; guided (paper eqs. 15-17)
 ``qdot = (qdot_inv (1 - rate) + a a_max rate) g`` with ``g = min(1, d_tar / delta)``
@@ -22,16 +21,3 @@ def next_q(q: torch.Tensor, action: torch.Tensor, qdot_inv: torch.Tensor, d_tar:
         r = rate[:, None]
         qdot = (qdot_inv * (1 - r) + qdot * r) * g[:, None]
     return torch.clamp(q + qdot * dt, q_min, q_max)
-
-
-def executed_action(action: torch.Tensor, qdot_inv: torch.Tensor, rate: torch.Tensor, *, guidance: bool,
-                    a_max: float) -> torch.Tensor:
-    """(N, 6) the blend of eq. 15 in action units, ``a rate + (qdot_inv / a_max) (1 - rate)``
-    (the policy's ``action`` itself without guidance): the commanded velocity over ``a_max``
-    before the slow-down ``g``. The step from a state depends on it alone, not on ``rate``,
-    so a transition stored with it means the same at every rate (``train.buffer_action``).
-    In [-1, 1]: ``qdot_inv`` is scaled so no joint exceeds ``a_max``."""
-    if not guidance:
-        return action
-    r = rate[:, None]
-    return action * r + qdot_inv / a_max * (1 - r)
