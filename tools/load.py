@@ -519,6 +519,7 @@ def decode_mcap(path: Path) -> FileData:
             if good_bytes == 0:
                 raise LoadError(f"{path}: not a readable MCAP file ({type(e).__name__}: {e})") from None
             cut = e
+    size = max(size, path.stat().st_size)  # a file still being written grew while it was read
     truncated = not footer
     # Only train files carry metrics; an eval file gets no (empty) metrics table.
     tables = {t: _parse(payloads[t], t, path) for t in tables_for(split)}
