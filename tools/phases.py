@@ -1,6 +1,6 @@
 """Print a run's training curve in phases: per window of episodes, the success, collision
-and timeout rates, mean length and return, the SAC temperature, the critics' mean Q and the
-closest approach to an obstacle — the numbers behind "it learned the crash, then escaped it".
+and timeout rates, mean length and return, the SAC temperature, the critics' mean Q and TD
+loss, and the closest approach to an obstacle — the numbers behind "it learned the crash, then escaped it".
 
     python -m dynarm.tools.phases RUN... [--window 250] [--at 0,500,1000,...]
     python -m dynarm.tools.phases RUN... --dips [--trail 150]
@@ -45,6 +45,7 @@ def phases(episodes: pl.DataFrame, metrics: pl.DataFrame, starts: list[int], win
         m = metrics.filter(pl.col("episode").is_between(lo, lo + window, closed="left"))
         alpha = m["alpha"].drop_nulls() if "alpha" in m.columns else pl.Series([], dtype=pl.Float64)
         q = m["q_mean"].drop_nulls() if "q_mean" in m.columns else pl.Series([], dtype=pl.Float64)
+        loss = m["critic_loss"].drop_nulls() if "critic_loss" in m.columns else pl.Series([], dtype=pl.Float64)
         rows.append({
             "episodes": f"{lo}–{lo + window - 1}",
             "success %": 100.0 * e["success"].mean(),
@@ -54,6 +55,7 @@ def phases(episodes: pl.DataFrame, metrics: pl.DataFrame, starts: list[int], win
             "return": e["return"].mean(),
             "alpha": alpha.mean() if alpha.len() else None,  # SAC's temperature (none for DDPG)
             "Q mean": q.mean() if q.len() else None,  # the critics' mean estimate on the sampled batches
+            "critic loss": loss.mean() if loss.len() else None,  # the critics' TD loss on those batches
             "d_obs min": e["d_obs_min"].mean(),
         })
     return pl.DataFrame(rows)
