@@ -89,6 +89,8 @@ def test_options_are_named_in_a_fixed_order(default):
               task__target__train_region="wide", task__reward__avoid="bounded")
     assert setting_of(c) == "reachable, between, extended obs, critic LN, ups 0.5, 4000 ep"
     assert setting_of(_with(default, task__reward__avoid="bounded")) == "paper, bounded R_avoid"
+    assert setting_of(_with(default, algo__critic_lr=1e-4)) == "paper, critic lr 0.0001"
+    assert setting_of(_with(default, algo__critic_lr=3e-4)) == "paper"
     assert setting_of(_with(default, reading="reachable", task__reward__avoid="bounded")) == "reachable, nominal targets"
     c = _with(default, task__obstacles__train_placement="between", task__target__train_region="wide",
               task__start__train_half_range=0.25, task__done_outside_blend=True)
