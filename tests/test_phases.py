@@ -75,3 +75,12 @@ def test_actions_option_needs_recorded_steps(tmp_path, capsys):
     run = write_run(tmp_path, variant="improved", train_episodes=12, train_returns=[0.0] * 12)
     assert phases.main([str(run), "--actions", "--window", "6"]) == 0
     assert "cos(a, qdot_inv)" in capsys.readouterr().out
+    # an export has no recorded steps: said, with a non-zero exit
+    export = tmp_path / "export"
+    export.mkdir()
+    (export / "config.yaml").write_text((run / "config.yaml").read_text())
+    ds = load([str(run)], tables={"train": ["episodes"]}, progress=False)
+    ds.episodes.filter(ds.episodes["split"] == "train").drop("run", "task", "algo", "variant", "setting", "seed",
+                                                            "split").write_csv(export / "train_episodes.csv")
+    assert phases.main([str(export), "--actions"]) == 2
+    assert "need the recorded training steps" in capsys.readouterr().err

@@ -64,6 +64,7 @@ def test_reachable(default):
     assert setting_of(_with(default, reading="reachable")) == "reachable, nominal targets, paper R_avoid"
     assert setting_of(_with(default, reading="reachable", task__target__train_region="wide",
                             task__reward__avoid="bounded")) == "reachable"
+    assert setting_of(_with(default, reading="reachable", task__reward__avoid="bounded")) == "reachable, nominal targets"
 
 
 def test_a_reading_given_by_hand_is_labelled_and_pooled_as_that_reading(default):
@@ -91,7 +92,6 @@ def test_options_are_named_in_a_fixed_order(default):
     assert setting_of(_with(default, task__reward__avoid="bounded")) == "paper, bounded R_avoid"
     assert setting_of(_with(default, algo__critic_lr=1e-4)) == "paper, critic lr 0.0001"
     assert setting_of(_with(default, algo__critic_lr=3e-4)) == "paper"
-    assert setting_of(_with(default, reading="reachable", task__reward__avoid="bounded")) == "reachable, nominal targets"
     c = _with(default, task__obstacles__train_placement="between", task__target__train_region="wide",
               task__start__train_half_range=0.25, task__done_outside_blend=True)
     assert setting_of(c) == "paper, between, wide targets, starts ±0.25 rad, R_done unblended"

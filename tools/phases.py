@@ -43,9 +43,7 @@ def phases(episodes: pl.DataFrame, metrics: pl.DataFrame, starts: list[int], win
         if e.height == 0:
             continue
         m = metrics.filter(pl.col("episode").is_between(lo, lo + window, closed="left"))
-        alpha = m["alpha"].drop_nulls() if "alpha" in m.columns else pl.Series([], dtype=pl.Float64)
-        q = m["q_mean"].drop_nulls() if "q_mean" in m.columns else pl.Series([], dtype=pl.Float64)
-        loss = m["critic_loss"].drop_nulls() if "critic_loss" in m.columns else pl.Series([], dtype=pl.Float64)
+        alpha, q, loss = (_metric(m, k) for k in ("alpha", "q_mean", "critic_loss"))
         rows.append({
             "episodes": f"{lo}–{lo + window - 1}",
             "success %": 100.0 * e["success"].mean(),
@@ -59,6 +57,11 @@ def phases(episodes: pl.DataFrame, metrics: pl.DataFrame, starts: list[int], win
             "d_obs min": e["d_obs_min"].mean(),
         })
     return pl.DataFrame(rows)
+
+
+def _metric(metrics: pl.DataFrame, name: str) -> pl.Series:
+    """A metrics column without its nulls (empty where the algorithm has no such metric)."""
+    return metrics[name].drop_nulls() if name in metrics.columns else pl.Series([], dtype=pl.Float64)
 
 
 def scene_kind(steps: pl.DataFrame, centres) -> pl.DataFrame:
@@ -141,11 +144,13 @@ def main(argv: list[str] | None = None) -> int:
                                  "final %": 100 * d["final"]})
             print(pl.DataFrame(rows))
             return 2 if ds.errors else 0
+        failed = False  # a run this mode cannot show: said on stderr, and a non-zero exit
         for name in sorted(ds.infos):
             ep = ds.episodes.filter((pl.col("run") == name) & (pl.col("split") == "train")).sort("episode")
             me = ds.metrics.filter(pl.col("run") == name).sort("episode")
             if ep.height == 0:
                 print(f"error: {name}: no training episodes", file=sys.stderr)
+                failed = True
                 continue
             at = starts if starts is not None else list(range(0, int(ep["episode"].max()) + 1, a.window))
             if not (a.by_scene or a.actions):
@@ -156,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
             if st.height == 0:
                 print(f"error: {name}: --by-scene and --actions need the recorded training steps (a dataset, "
                       "not an export)", file=sys.stderr)
+                failed = True
                 continue
             if a.actions:
                 print(f"\n{name} ({ds.infos[name].setting}): actions\n")
@@ -166,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
                 k = kinds.filter(pl.col("scene") == kind)
                 print(f"\n{name} ({ds.infos[name].setting}): cylinders {kind} — {k.height} episodes\n")
                 print(phases(k, me, at, a.window))
-    return 2 if ds.errors else 0
+    return 2 if ds.errors or failed else 0
 
 
 if __name__ == "__main__":
