@@ -22,6 +22,8 @@ from dynarm.readings import READINGS, task_overrides
 from dynarm.task import rewards
 from dynarm.variants import VARIANTS, switches
 
+from .tables import PAPER_TABLE3
+
 
 def episode_return(cfg: dict, *, d_tar0: float, steps: int, d_obs: float, speed: float, end: str,
                    qdot: float) -> float:
@@ -72,15 +74,6 @@ def random_exploration(task: str, episodes: int, seed: int = 0, reading: str = "
             "mean_length": statistics.fmean(lengths), "collision": collisions / episodes}
 
 
-# The paper's Table 3 (DynArmEnv2, 500 trials): success %, avg reward, reward var, avg steps, step var.
-PAPER_TABLE3 = {
-    "Traditional SAC": (75.25, 10.0673, 8.4654, 28.24, 20.55),
-    "Improved SAC": (86.65, 11.6967, 4.1266, 21.58, 8.27),
-    "Traditional DDPG": (71.33, 9.1696, 11.8709, 30.25, 27.57),
-    "Improved DDPG": (80.56, 10.8799, 6.6281, 24.58, 11.90),
-}
-
-
 def variance_floor(success: float, spread: float) -> float:
     """The variance of a two-valued outcome: ``success`` (a share) of the trials ``spread`` apart
     from the others. Over all trials a return's variance is at least this much when the rest
@@ -119,8 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nThe paper's Table 3 variances against the least a mix of successes and failures implies over all trials "
           f"(terminal rewards {spread:g} apart; failures as 100-step timeouts for the steps):")
     print(f"{'policy':<18}{'success %':>10}{'reward var':>12}{'floor':>9}{'step var':>10}{'floor':>9}")
-    for name, (succ, _, rvar, steps, svar) in PAPER_TABLE3.items():
-        p = succ / 100
+    for (algo, variant), (succ, _, rvar, steps, svar) in PAPER_TABLE3.items():
+        name, p = f"{variant.capitalize()} {algo.upper()}", succ / 100
         print(f"{name:<18}{succ:>10.2f}{rvar:>12.2f}{variance_floor(p, spread):>9.1f}{svar:>10.2f}"
               f"{variance_floor(p, base['max_episode_steps'] - steps):>9.1f}")
     return 0
