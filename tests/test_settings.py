@@ -16,7 +16,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import synthetic
-from synthetic import EpisodeSpec, set_keys, write_run
+from synthetic import EpisodeSpec, learning_curve, set_keys, write_run
 
 from dynarm import rundir
 from dynarm.tools import analyze, figures
@@ -219,15 +219,54 @@ def _legends(monkeypatch, make) -> list[list[str]]:
         plt.close("all")
 
 
-def test_training_figures_one_line_per_setting_and_variant(two_settings, tmp_path, monkeypatch):
+def _titles(monkeypatch, make) -> list[list[str]]:
+    """The titles of the visible axes of every figure ``make()`` draws."""
+    plt.close("all")
+    monkeypatch.setattr(plt, "close", lambda *a, **k: None)
+    try:
+        make()
+        return [[ax.get_title() for ax in plt.figure(n).axes if ax.get_visible() and ax.get_title()]
+                for n in plt.get_fignums()]
+    finally:
+        monkeypatch.undo()
+        plt.close("all")
+
+
+def test_training_figures_one_panel_per_setting(two_settings, tmp_path, monkeypatch):
     ds = load([two_settings], tables={"train": ["episodes"]}, progress=False)
-    legends = _legends(monkeypatch, lambda: figures.training_figures(ds.episodes, tmp_path))
-    assert len(legends) == 3
-    assert legends[0] == ["Traditional (paper) (n=2)", "Improved (paper) (n=2)",
-                          "Traditional (reachable) (n=2)", "Improved (reachable) (n=2)"]
-    one = ds.episodes.filter(pl.col("setting") == "reachable")
-    legends = _legends(monkeypatch, lambda: figures.training_figures(one, tmp_path))
-    assert legends[0] == ["Traditional (n=2)", "Improved (n=2)"]  # one setting: as before settings
+    make = lambda: figures.training_figures(ds.episodes, tmp_path)  # noqa: E731
+    legends = _legends(monkeypatch, make)
+    assert len(legends) == 3  # returns, success, rate/beta
+    assert legends[0] == ["Traditional (n=2)", "Improved (n=2)"] * 2  # a line per variant in each panel
+    titles = _titles(monkeypatch, make)
+    assert titles[0] == ["DynArmEnv2 (paper) — SAC", "DynArmEnv2 (reachable) — SAC"]
+    assert len(titles[2]) == 2  # rate and beta: two axes per panel, titled once
+
+
+def test_training_figures_grid_of_settings_and_algorithms(tmp_path, monkeypatch):
+    """Several algorithms: a row per setting, a column per algorithm, empty cells hidden,
+    one y scale per quantity across panels."""
+    root = tmp_path / "runs"
+    for setting, algo, v, curve in [("paper", "sac", "improved", (-10, 10)), ("paper", "ddpg", "improved", (-40, 0)),
+                                    ("paper", "ddpg", "traditional", (-20, 5)), ("varied", "sac", "improved", (0, 30))]:
+        write_run(root, algo=algo, variant=v, train_returns=learning_curve(30, start=curve[0], end=curve[1]),
+                  name=f"{setting}-{algo}-{v}", overrides={"reading": setting} if setting != "paper" else None)
+    ds = load([root], tables={"train": ["episodes"]}, progress=False)
+    plt.close("all")
+    monkeypatch.setattr(plt, "close", lambda *a, **k: None)
+    try:
+        figures.training_figures(ds.episodes, tmp_path / "out")
+        fig = plt.figure(plt.get_fignums()[0])
+        visible = [ax for ax in fig.axes if ax.get_visible()]
+        assert [ax.get_title() for ax in visible] == ["DynArmEnv2 (paper) — SAC", "DynArmEnv2 (paper) — DDPG",
+                                                      "DynArmEnv2 (varied) — SAC"]
+        assert len(fig.axes) == 4 and not fig.axes[3].get_visible()  # (varied, DDPG) has no runs
+        assert len({ax.get_ylim() for ax in visible}) == 1
+        lo, hi = visible[0].get_ylim()
+        assert lo <= -40 and hi >= 30
+    finally:
+        monkeypatch.undo()
+        plt.close("all")
 
 
 def test_path_figure_rows_per_setting(two_settings, tmp_path, monkeypatch):

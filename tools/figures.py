@@ -1,18 +1,17 @@
 """Figures (PNG, matplotlib Agg) from loaded runs.
 
 * ``fig7_returns_<task>.png`` — training return per episode of the variants, one panel per
-  algorithm (paper Figure 7): each run's return smoothed like the convergence statistic, the
+  training setting and algorithm (paper Figure 7): each run's return smoothed like the convergence statistic, the
   mean over seeds and its 95 % bootstrap band; one seed: no band, "n=1" in the legend.
 * ``success_rate_<task>.png`` — training success rate (%, same smoothing).
 * ``rate_beta_<task>.png`` — guidance rate and adaptive-reward β (episode mean) over training.
 * ``fig9_paths_<task>_scenario<k>.png`` — end-effector and obstacle-centre paths of one
   evaluation scenario in the x–y plane, one panel per algorithm × variant (paper Figure 9).
 
-Runs of different training settings (``tools.load.setting_of``) are never pooled: where a
-task's runs have several, the curves are one line per (setting, variant) in each algorithm's
-panel — colour by variant, line style by setting, legend "Improved (paper, between) (n=3)" —
-and the path figure has one row of panels per (setting, algorithm). With one setting the
-legends are the variants alone and the setting is named in the panel titles.
+Runs of different training settings (``tools.load.setting_of``) are never pooled: the
+curve figures have one panel per (setting, algorithm), named in its title, with a line per
+variant (colour by variant, legend "Improved (n=3)") and one y scale per quantity across
+panels; the path figure has one row of panels per (setting, algorithm).
 """
 
 from __future__ import annotations
@@ -52,9 +51,6 @@ def _variants(df: pl.DataFrame) -> list[str]:
 def _settings(df: pl.DataFrame) -> list[str | None]:
     """The settings present (plain ``paper`` first, as the tables)."""
     return sorted(df["setting"].unique().to_list(), key=setting_order)
-
-
-SETTING_STYLE = ("-", "--", ":", "-.", (0, (6, 2, 1, 2, 1, 2)), (0, (1, 3)), (0, (10, 3)), (0, (3, 1, 1, 1)))  # per setting
 
 
 def _algos(df: pl.DataFrame) -> list[str]:
@@ -119,49 +115,64 @@ class _quiet:
         self._w.__exit__(*a)
 
 
+def _curve_panels(train: pl.DataFrame) -> tuple[list[tuple[str | None, str, int, int]], int, int]:
+    """The panels of a curves figure, one per (setting, algorithm) present, as
+    (setting, algo, grid row, grid column), and the grid's size. Several algorithms: a row
+    per setting, a column per algorithm (a setting's SAC and DDPG side by side); one
+    algorithm: the settings wrapped into up to three columns."""
+    settings, algos = _settings(train), _algos(train)
+    present = [(s, a) for s in settings for a in _algos(train.filter(pl.col("setting").eq_missing(s)))]
+    if len(algos) > 1:
+        panels = [(s, a, settings.index(s), algos.index(a)) for s, a in present]
+        return panels, len(settings), len(algos)
+    ncols = min(3, len(present))
+    return [(s, a, *divmod(k, ncols)) for k, (s, a) in enumerate(present)], -(-len(present) // ncols), ncols
+
+
 def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str, float, bool]], title: str,
                    params: ConvergenceParams, path: Path) -> Path:
     train = with_setting(train)
-    algos = _algos(train)
-    settings = _settings(train)
     window = common_window(train, params)
-    fig, axes = plt.subplots(len(rows), len(algos), figsize=(6.0 * len(algos), 3.6 * len(rows)), squeeze=False,
-                             sharex="col")
-    wide = False
-    for j, algo in enumerate(algos):
-        a = train.filter(pl.col("algo") == algo)
+    panels, grid_rows, grid_cols = _curve_panels(train)
+    # each panel is len(rows) axes stacked (one per quantity), so the figure has
+    # grid_rows * len(rows) rows of axes; runs of different settings are never averaged
+    fig, axes = plt.subplots(grid_rows * len(rows), grid_cols, figsize=(5.6 * grid_cols, 3.4 * grid_rows * len(rows)),
+                             squeeze=False)
+    used = set()
+    for setting, algo, r, c in panels:
+        b = train.filter(pl.col("setting").eq_missing(setting) & (pl.col("algo") == algo))
         for i, (column, ylabel, scale, smoothed) in enumerate(rows):
-            ax = axes[i][j]
-            # one line per (setting, variant): runs of different settings are never averaged
-            for k, setting in enumerate(settings):
-                b = a.filter(pl.col("setting").eq_missing(setting))
-                for v in _variants(b):
-                    c = group_curve(b.filter(pl.col("variant") == v), column, window, scale=scale, smoothed=smoothed)
-                    if c is None:
-                        continue
-                    x, m, lo, hi, n = c
-                    color = VARIANT_COLOR.get(v)
-                    name = VARIANT_LABEL.get(v, v) + (f" ({setting or '?'})" if len(settings) > 1 else "")
-                    ax.plot(x, m, color=color, lw=1.6, ls=SETTING_STYLE[k % len(SETTING_STYLE)],
-                            label=f"{name} (n={n})")
-                    if lo is not None:
-                        ax.fill_between(x, lo, hi, color=color, alpha=0.2 if len(settings) == 1 else 0.12, lw=0)
+            ax = axes[r * len(rows) + i][c]
+            used.add((r * len(rows) + i, c))
+            for v in _variants(b):
+                curve = group_curve(b.filter(pl.col("variant") == v), column, window, scale=scale, smoothed=smoothed)
+                if curve is None:
+                    continue
+                x, m, lo, hi, n = curve
+                color = VARIANT_COLOR.get(v)
+                ax.plot(x, m, color=color, lw=1.6, label=f"{VARIANT_LABEL.get(v, v)} (n={n})")
+                if lo is not None:
+                    ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
             ax.set_ylabel(ylabel)
             if i == 0:
-                where = f" ({settings[0]})" if len(settings) == 1 and settings[0] else ""
-                ax.set_title(f"{task}{where} — {ALGO_LABEL.get(algo, algo)}")
-            if i == len(rows) - 1:
-                ax.set_xlabel("training episode")
-            if len(ax.get_legend_handles_labels()[1]) > 4:  # many settings: beside the panel, not over the curves
-                ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0)
-                wide = True
-            else:
-                ax.legend(loc="best", fontsize=8)
-    if wide:
-        fig.set_figwidth(fig.get_figwidth() + 3.6 * len(algos))
+                where = f" ({setting})" if setting else ""
+                ax.set_title(textwrap.fill(f"{task}{where} — {ALGO_LABEL.get(algo, algo)}", width=60), fontsize=9)
+            ax.set_xlabel("training episode")
+            ax.legend(loc="best", fontsize=8)
+    for i in range(len(rows)):  # one y scale per quantity, so panels compare at a glance
+        quantity = [axes[r][c] for r, c in used if r % len(rows) == i]
+        lims = [ax.get_ylim() for ax in quantity]
+        for ax in quantity:
+            ax.set_ylim(min(lo for lo, _ in lims), max(hi for _, hi in lims))
+    for r in range(grid_rows * len(rows)):
+        for c in range(grid_cols):
+            if (r, c) not in used:
+                axes[r][c].set_visible(False)
     # wrapped to the figure's width, so a one-panel figure does not cut its title off
-    fig.suptitle(textwrap.fill(title, width=int(12 * fig.get_figwidth())), fontsize=9)
-    fig.tight_layout()
+    text = textwrap.fill(title, width=int(12 * fig.get_figwidth()))
+    fig.suptitle(text, fontsize=9)
+    # room above the panels for the title's lines (tight_layout alone lets it overlap them)
+    fig.tight_layout(rect=(0, 0, 1, 1 - (0.1 + 0.17 * (text.count("\n") + 1)) / fig.get_figheight()))
     fig.savefig(path)
     plt.close(fig)
     return path
