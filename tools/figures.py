@@ -136,8 +136,9 @@ def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str
     panels, grid_rows, grid_cols = _curve_panels(train)
     # each panel is len(rows) axes stacked (one per quantity), so the figure has
     # grid_rows * len(rows) rows of axes; runs of different settings are never averaged
+    # constrained layout leaves room for the figure title above the panels' own titles
     fig, axes = plt.subplots(grid_rows * len(rows), grid_cols, figsize=(5.6 * grid_cols, 3.4 * grid_rows * len(rows)),
-                             squeeze=False)
+                             squeeze=False, layout="constrained")
     used = set()
     for setting, algo, r, c in panels:
         b = train.filter(pl.col("setting").eq_missing(setting) & (pl.col("algo") == algo))
@@ -169,10 +170,7 @@ def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str
             if (r, c) not in used:
                 axes[r][c].set_visible(False)
     # wrapped to the figure's width, so a one-panel figure does not cut its title off
-    text = textwrap.fill(title, width=int(12 * fig.get_figwidth()))
-    fig.suptitle(text, fontsize=9)
-    # room above the panels for the title's lines (tight_layout alone lets it overlap them)
-    fig.tight_layout(rect=(0, 0, 1, 1 - (0.1 + 0.17 * (text.count("\n") + 1)) / fig.get_figheight()))
+    fig.suptitle(textwrap.fill(title, width=int(12 * fig.get_figwidth())), fontsize=9)
     fig.savefig(path)
     plt.close(fig)
     return path
