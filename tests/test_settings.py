@@ -206,30 +206,28 @@ def test_analyze_two_settings(two_settings, tmp_path):
     assert (out / "fig9_paths_DynArmEnv2_scenario0.png").is_file()
 
 
-def _legends(monkeypatch, make) -> list[list[str]]:
-    """The legend texts of every figure ``make()`` draws (figures are kept open to read them)."""
+def _drawn(monkeypatch, make, read) -> list:
+    """``read(figure)`` for every figure ``make()`` draws (figures are kept open to read them)."""
     plt.close("all")
     monkeypatch.setattr(plt, "close", lambda *a, **k: None)
     try:
         make()
-        return [[t.get_text() for ax in plt.figure(n).axes if ax.get_legend() for t in ax.get_legend().get_texts()]
-                for n in plt.get_fignums()]
+        return [read(plt.figure(n)) for n in plt.get_fignums()]
     finally:
         monkeypatch.undo()
         plt.close("all")
+
+
+def _legends(monkeypatch, make) -> list[list[str]]:
+    """The legend texts of every figure ``make()`` draws."""
+    return _drawn(monkeypatch, make, lambda fig: [t.get_text() for ax in fig.axes if ax.get_legend()
+                                                  for t in ax.get_legend().get_texts()])
 
 
 def _titles(monkeypatch, make) -> list[list[str]]:
     """The titles of the visible axes of every figure ``make()`` draws."""
-    plt.close("all")
-    monkeypatch.setattr(plt, "close", lambda *a, **k: None)
-    try:
-        make()
-        return [[ax.get_title() for ax in plt.figure(n).axes if ax.get_visible() and ax.get_title()]
-                for n in plt.get_fignums()]
-    finally:
-        monkeypatch.undo()
-        plt.close("all")
+    return _drawn(monkeypatch, make, lambda fig: [ax.get_title() for ax in fig.axes
+                                                  if ax.get_visible() and ax.get_title()])
 
 
 def test_training_figures_one_panel_per_setting(two_settings, tmp_path, monkeypatch):
@@ -252,21 +250,16 @@ def test_training_figures_grid_of_settings_and_algorithms(tmp_path, monkeypatch)
         write_run(root, algo=algo, variant=v, train_returns=learning_curve(30, start=curve[0], end=curve[1]),
                   name=f"{setting}-{algo}-{v}", overrides={"reading": setting} if setting != "paper" else None)
     ds = load([root], tables={"train": ["episodes"]}, progress=False)
-    plt.close("all")
-    monkeypatch.setattr(plt, "close", lambda *a, **k: None)
-    try:
-        figures.training_figures(ds.episodes, tmp_path / "out")
-        fig = plt.figure(plt.get_fignums()[0])
-        visible = [ax for ax in fig.axes if ax.get_visible()]
-        assert [ax.get_title() for ax in visible] == ["DynArmEnv2 (paper) — SAC", "DynArmEnv2 (paper) — DDPG",
-                                                      "DynArmEnv2 (varied) — SAC"]
-        assert len(fig.axes) == 4 and not fig.axes[3].get_visible()  # (varied, DDPG) has no runs
-        assert len({ax.get_ylim() for ax in visible}) == 1
-        lo, hi = visible[0].get_ylim()
-        assert lo <= -40 and hi >= 30
-    finally:
-        monkeypatch.undo()
-        plt.close("all")
+    fig7 = _drawn(monkeypatch, lambda: figures.training_figures(ds.episodes, tmp_path / "out"),
+                  lambda fig: ([ax.get_title() for ax in fig.axes if ax.get_visible()],
+                               [ax.get_visible() for ax in fig.axes],
+                               {ax.get_ylim() for ax in fig.axes if ax.get_visible()}))[0]
+    titles, visible, ylims = fig7
+    assert titles == ["DynArmEnv2 (paper) — SAC", "DynArmEnv2 (paper) — DDPG", "DynArmEnv2 (varied) — SAC"]
+    assert visible == [True, True, True, False]  # (varied, DDPG) has no runs
+    assert len(ylims) == 1
+    (lo, hi), = ylims
+    assert lo <= -40 and hi >= 30
 
 
 def test_path_figure_rows_per_setting(two_settings, tmp_path, monkeypatch):

@@ -22,7 +22,7 @@ from dynarm.readings import READINGS, task_overrides
 from dynarm.task import rewards
 from dynarm.variants import VARIANTS, switches
 
-from .tables import PAPER_TABLE3
+from .tables import PAPER_TABLE3, policy_label
 
 
 def episode_return(cfg: dict, *, d_tar0: float, steps: int, d_obs: float, speed: float, end: str,
@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
           f"(terminal rewards {spread:g} apart; failures as 100-step timeouts for the steps):")
     print(f"{'policy':<18}{'success %':>10}{'reward var':>12}{'floor':>9}{'step var':>10}{'floor':>9}")
     for (algo, variant), (succ, _, rvar, steps, svar) in PAPER_TABLE3.items():
-        name, p = f"{variant.capitalize()} {algo.upper()}", succ / 100
+        name, p = policy_label(algo, variant), succ / 100
         print(f"{name:<18}{succ:>10.2f}{rvar:>12.2f}{variance_floor(p, spread):>9.1f}{svar:>10.2f}"
               f"{variance_floor(p, base['max_episode_steps'] - steps):>9.1f}")
     return 0
