@@ -68,6 +68,7 @@ def _is_number(v) -> bool:
 # Run settings added after runs were first recorded, with the value those older runs had.
 LATER_SETTINGS = {"reading": "paper", "compile": False, "record": True}
 LATER_ALGO_KEYS = {"critic_layer_norm": False}
+LATER_DDPG_KEYS = {"twin_critics": False}  # DDPG's alone
 # (A run is resumed on the commit it started on: a checkpoint's config identity is that of
 # its config.yaml as written, which a later key changes.)
 
@@ -231,6 +232,9 @@ def fill_later_settings(c: dict) -> dict:
     if isinstance(c.get("algo"), dict):
         for key, value in LATER_ALGO_KEYS.items():
             c["algo"].setdefault(key, value)
+        if c["algo"].get("name") == "ddpg":
+            for key, value in LATER_DDPG_KEYS.items():
+                c["algo"].setdefault(key, value)
     return c
 
 

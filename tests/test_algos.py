@@ -313,6 +313,21 @@ def test_ddpg_critic_target_bootstraps_on_terminated_only():
     assert abs(m["critic_loss"] - bootstrapped_both) > 1.0  # the test can tell the difference
 
 
+def test_ddpg_twin_critics_take_the_smaller_target_and_the_actor_the_first():
+    algo = make_algo("ddpg", 3, 1, {"hidden": (8,), "gamma": 0.9, "twin_critics": True}, "cpu", 0)
+    assert algo.q.n == 2
+    constant_q(algo.q, 2.0, 4.0)
+    constant_q(algo.q_target, 12.0, 10.0)  # the min of the twins (10) must be used
+    algo.update(tiny_batch())
+    m = algo.metrics()
+    target = torch.tensor([1.0, 0.5 + 0.9 * 10.0])
+    expected = ((2.0 - target) ** 2).mean().item() + ((4.0 - target) ** 2).mean().item()
+    assert m["critic_loss"] == pytest.approx(expected, rel=1e-6)
+    assert m["q_mean"] == pytest.approx(3.0)
+    # the actor ascends Q1 (constant 2 before the critic step moved it a little), not Q2 (4)
+    assert m["actor_loss"] == pytest.approx(-2.0, abs=0.1)
+
+
 def test_sac_critic_target_bootstraps_on_terminated_only():
     algo = make_algo("sac", 3, 1, {"hidden": (8,), "gamma": 0.9, "init_alpha": 0.5}, "cpu", 0)
     constant_q(algo.q, 2.0, 2.0)
@@ -455,21 +470,23 @@ def test_sac_update_gradients_equal_autograd(layer_norm):
     assert torch.allclose(algo.log_alpha.grad, ref, atol=1e-6)
 
 
-@pytest.mark.parametrize("layer_norm", [False, True])
-def test_ddpg_update_gradients_equal_autograd(layer_norm):
+@pytest.mark.parametrize("layer_norm, twin", [(False, False), (True, False), (False, True)])
+def test_ddpg_update_gradients_equal_autograd(layer_norm, twin):
     import copy
 
-    algo = make_algo("ddpg", OBS_DIM, ACT_DIM, {**SMALL, "critic_layer_norm": layer_norm}, "cpu", 0)
+    algo = make_algo("ddpg", OBS_DIM, ACT_DIM, {**SMALL, "critic_layer_norm": layer_norm, "twin_critics": twin},
+                     "cpu", 0)
     before = copy.deepcopy(algo)
     batch = _batch_for(algo, torch.Generator().manual_seed(2))
     algo.update(batch)
     obs, act, r, nxt, d = (batch[k] for k in ("obs", "action", "reward", "next_obs", "terminated"))
     with torch.no_grad():
-        y = r + (1 - d) * 0.99 * before.q_target(torch.cat([nxt, torch.tanh(before.actor_target(nxt)[0])], -1))[0, :, 0]
-    critic_loss = (before.q(torch.cat([obs, act], -1))[0, :, 0] - y).pow(2).mean()
+        q_next = before.q_target(torch.cat([nxt, torch.tanh(before.actor_target(nxt)[0])], -1))[:, :, 0]
+        y = r + (1 - d) * 0.99 * q_next.min(0).values  # one critic: its own value
+    critic_loss = (before.q(torch.cat([obs, act], -1))[:, :, 0] - y).pow(2).mean(1).sum()
     for p, ref in zip(algo.q.parameters(), torch.autograd.grad(critic_loss, list(before.q.parameters()))):
         assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4)
-    actor_loss = -algo.q(torch.cat([obs, torch.tanh(before.actor(obs)[0])], -1)).mean()
+    actor_loss = -algo.q(torch.cat([obs, torch.tanh(before.actor(obs)[0])], -1))[0].mean()
     for p, ref in zip(algo.actor.parameters(), torch.autograd.grad(actor_loss, list(before.actor.parameters()))):
         assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4)
 

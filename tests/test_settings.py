@@ -92,6 +92,9 @@ def test_options_are_named_in_a_fixed_order(default):
     assert setting_of(_with(default, task__reward__avoid="bounded")) == "paper, bounded R_avoid"
     assert setting_of(_with(default, algo__critic_lr=1e-4)) == "paper, critic lr 0.0001"
     assert setting_of(_with(default, algo__critic_lr=3e-4)) == "paper"
+    ddpg = _with(default, algo={"name": "ddpg", "critic_layer_norm": False})
+    assert setting_of(ddpg) == "paper"  # read without the key: as the DDPG runs before it
+    assert setting_of(_with(ddpg, algo__twin_critics=True)) == "paper, twin critics"
     c = _with(default, task__obstacles__train_placement="between", task__target__train_region="wide",
               task__start__train_half_range=0.25, task__done_outside_blend=True)
     assert setting_of(c) == "paper, between, wide targets, starts ±0.25 rad, R_done unblended"

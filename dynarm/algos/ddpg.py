@@ -16,9 +16,15 @@ DDPG), all fields of `DDPGConfig`:
     policy_frequency  1           actor and targets updated on every k-th critic update
     critic_layer_norm False       LayerNorm after each hidden layer of the critic and its target
                                   (Linear -> LayerNorm -> ReLU; actor unchanged), as in SAC
+    twin_critics      False       two critics and the clipped double-Q target: the Bellman
+                                  target takes the smaller of the two target critics, and the
+                                  actor ascends the first (TD3's rule, Fujimoto et al. 2018;
+                                  no target-policy smoothing or delay). Against the critic's
+                                  overestimation (docs/matrix.md: DDPG's critic diverges)
 
-Actor: deterministic, tanh output in [-1, 1]. One critic Q(s, a), with target copies of
-actor and critic. No target-policy smoothing or twin critics (that would be TD3).
+Actor: deterministic, tanh output in [-1, 1]. One critic Q(s, a) (two with
+``twin_critics``), with target copies of actor and critic. No target-policy smoothing or
+delayed actor (with them and twin critics, this would be TD3).
 
 The update is CleanRL's, in the same order, with the gradients written out as in SAC
 (``nets.EnsembleMLP``, one member each). Seeding, acting, metrics and state dicts are
@@ -46,6 +52,7 @@ class DDPGConfig:
     exploration_noise: float = 0.1
     policy_frequency: int = 1
     critic_layer_norm: bool = False
+    twin_critics: bool = False
 
     def __post_init__(self):
         normalise_config(self, floats=("actor_lr", "critic_lr", "gamma", "tau", "exploration_noise"),
@@ -62,7 +69,7 @@ class DDPG(Agent):
     def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, device, seed: int):
         super().__init__(obs_dim, act_dim, cfg, device, seed)
         self.actor, self.q = self.build(EnsembleMLP(1, (obs_dim, *cfg.hidden, act_dim)),
-                                        EnsembleMLP(1, (obs_dim + act_dim, *cfg.hidden, 1),
+                                        EnsembleMLP(2 if cfg.twin_critics else 1, (obs_dim + act_dim, *cfg.hidden, 1),
                                                     layer_norm=cfg.critic_layer_norm))
         self.actor_target, self.q_target = frozen_copy(self.actor), frozen_copy(self.q)
         self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr)
@@ -86,12 +93,13 @@ class DDPG(Agent):
 
         # --- critic: Bellman target from the target nets, bootstrapped unless truly terminal
         next_action = torch.tanh(self.actor_target.forward_cached(next_obs, "next")[0][0])
-        q_next = self.q_target.forward_cached(torch.cat([next_obs, next_action], -1), "next")[0][0, :, 0]
+        q_next = self.q_target.forward_cached(torch.cat([next_obs, next_action], -1), "next")[0][:, :, 0]
+        q_next = q_next.amin(0) if cfg.twin_critics else q_next[0]  # clipped double Q: the smaller
         target = reward + (1.0 - terminated) * cfg.gamma * q_next
         q, q_acts = self.q.forward_cached(torch.cat([obs, action], -1), "data")
-        td = q[0, :, 0] - target
-        critic_loss = td.pow(2).mean()
-        self.q.backward(q_acts, (2.0 / B * td)[None, :, None], "data")  # dL/dQ = 2 (Q - y) / B
+        td = q[:, :, 0] - target  # (critics, B)
+        critic_loss = td.pow(2).mean(1).sum()  # the sum of each critic's mse
+        self.q.backward(q_acts, (2.0 / B * td)[:, :, None], "data")  # dL/dQ_k = 2 (Q_k - y) / B
         self.q_opt.step()
         self.record_metrics(critic_loss=critic_loss, q_mean=q.mean())
 
@@ -100,10 +108,11 @@ class DDPG(Agent):
             z, actor_acts = self.actor.forward_cached(obs, "pi")
             pi = torch.tanh(z[0])
             q_pi, pi_acts = self.q.forward_cached(torch.cat([obs, pi], -1), "pi")
-            actor_loss = -q_pi.mean()
-            # dL/dQ = -1/B; the critic's weights get no gradient here; pi = tanh(z): dpi/dz = 1 - pi^2
-            g_pi = self.q.backward(pi_acts, torch.full_like(q_pi, -1.0 / B), "pi", param_grads=False,
-                                   input_grad=True)[:, -A:]
+            actor_loss = -q_pi[0].mean()  # the first critic (TD3's rule with twin critics)
+            # dL/dQ_1 = -1/B; the critics' weights get no gradient here; pi = tanh(z): dpi/dz = 1 - pi^2
+            g_q = torch.zeros_like(q_pi)
+            g_q[0] = -1.0 / B
+            g_pi = self.q.backward(pi_acts, g_q, "pi", param_grads=False, input_grad=True)[:, -A:]
             self.actor.backward(actor_acts, (g_pi * (1 - pi.pow(2)))[None], "pi")
             self.actor_opt.step()
             self.record_metrics(actor_loss=actor_loss)

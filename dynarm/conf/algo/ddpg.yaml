@@ -11,3 +11,4 @@ batch_size: 256
 exploration_noise: 0.1    # Gaussian, in action units (actions in [-1, 1])
 policy_frequency: 1
 critic_layer_norm: false  # true: Linear -> LayerNorm -> ReLU in each critic hidden layer (and target)
+twin_critics: false       # true: two critics, the smaller target critic in the Bellman target (clipped double Q)
