@@ -298,6 +298,16 @@ def test_ddpg_trains_and_evaluates(tmp_path):
     assert updated and all(m["alpha"] is None for m in updated)  # DDPG has no temperature: null, not a number
     assert json.loads((run / "eval" / "results.json").read_text())["trials"] == 2
 
+    # the critic probe reads the same run's checkpoint and buffer: its rewards are the recorded ones
+    from dynarm.tools import critic_probe
+
+    rows = critic_probe.probe(run, steps=10_000, draws=4)
+    rewards = [s["reward"] for s in train_steps(run)]
+    assert [r["slice"] for r in rows] == [f"first {len(rewards)}", f"last {len(rewards)}"]
+    assert rows[0]["mean r"] == pytest.approx(sum(rewards) / len(rewards), rel=1e-5)
+    assert all(math.isfinite(r["Q(s, mu(s))"]) for r in rows)
+    assert critic_probe.main([str(run), str(tmp_path / "no-run")]) == 2  # one bad run: an error, exit 2
+
 
 # ---------------------------------------------------------------------------- variants and switches
 TINY = ("episodes=3", "train.learning_starts=50", "algo.batch_size=32", "eval.at_end=false")
