@@ -280,8 +280,10 @@ def bench_updates(threads: list[int], seconds: float, rounds: int) -> list[dict]
     for t in threads:
         torch.set_num_threads(t)
         for algo, reference in (("SAC", _reference_sac), ("DDPG", _reference_ddpg)):
-            fns = {"reference": reference(), "dynarm": _ours(algo.lower()),
-                   "layer_norm": _ours(algo.lower(), {"critic_layer_norm": True})}
+            # like for like: the references have one critic per Q (DDPG's default has two)
+            single = {"twin_critics": False} if algo == "DDPG" else {}
+            fns = {"reference": reference(), "dynarm": _ours(algo.lower(), single),
+                   "layer_norm": _ours(algo.lower(), {**single, "critic_layer_norm": True})}
             for f in fns.values():
                 for _ in range(20):  # warm-up
                     f()

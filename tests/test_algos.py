@@ -300,7 +300,7 @@ def tiny_batch():
 
 
 def test_ddpg_critic_target_bootstraps_on_terminated_only():
-    algo = make_algo("ddpg", 3, 1, {"hidden": (8,), "gamma": 0.9}, "cpu", 0)
+    algo = make_algo("ddpg", 3, 1, {"hidden": (8,), "gamma": 0.9, "twin_critics": False}, "cpu", 0)
     constant_q(algo.q, 2.0)  # Q(s, a) = 2
     constant_q(algo.q_target, 10.0)  # Q'(s', mu'(s')) = 10
     algo.update(tiny_batch())
@@ -587,20 +587,25 @@ def test_critic_layer_norm_update_moves_norm_and_targets(name):
     assert all(math.isfinite(m[k]) for k in ("critic_loss", "actor_loss", "q_mean"))
 
 
-# Recorded with the code before critic_layer_norm existed: the default update must not move.
-DEFAULT_UPDATE_RECORD = {
-    "sac": ([28.197189331, -0.036751252, 25.036165237, 0.035238028, 25.597171783, 0.113332398],
-            [-0.0985655, 0.0167719, -0.222286, -0.0176239, -0.0975254, -0.059532]),
-    "ddpg": ([1.066741705, 0.107146613, 1.163417101, 0.09053243, 1.005577207, 0.074839771],
-             [-0.2168274, 0.1395695, -0.1831116, -0.1485216, -0.0189429, -0.1593093]),
+# (algo, twin_critics): losses and Q after each update, then the greedy action. One critic:
+# recorded with the code before critic_layer_norm and twin_critics existed, so that update
+# must not move; DDPG's two critics: recorded when they became its default.
+UPDATE_RECORD = {
+    ("sac", None): ([28.197189331, -0.036751252, 25.036165237, 0.035238028, 25.597171783, 0.113332398],
+                    [-0.0985655, 0.0167719, -0.222286, -0.0176239, -0.0975254, -0.059532]),
+    ("ddpg", False): ([1.066741705, 0.107146613, 1.163417101, 0.09053243, 1.005577207, 0.074839771],
+                      [-0.2168274, 0.1395695, -0.1831116, -0.1485216, -0.0189429, -0.1593093]),
+    ("ddpg", True): ([2.149674416, 0.045322478, 2.332106113, 0.022872571, 2.002019405, 0.002620426],
+                     [-0.2181825, 0.1546267, -0.1836635, -0.1381134, -0.0158622, -0.1439209]),
 }
 
 
-@pytest.mark.parametrize("name", ALGOS)
-def test_default_update_matches_record(name):
-    """Three default-config updates (256-wide nets, batch 256): critic loss and mean Q after each,
-    then a greedy action. A tolerance, not bit equality: other CPUs and BLAS round differently."""
-    algo = make_algo(name, OBS_DIM, ACT_DIM, {}, "cpu", 5)
+@pytest.mark.parametrize("name, twin", UPDATE_RECORD)
+def test_update_matches_record(name, twin):
+    """Three updates at the defaults, DDPG with one critic and with two (256-wide nets, batch 256):
+    critic loss and mean Q after each, then a greedy action. A tolerance, not bit equality:
+    other CPUs and BLAS round differently."""
+    algo = make_algo(name, OBS_DIM, ACT_DIM, {} if twin is None else {"twin_critics": twin}, "cpu", 5)
     g = torch.Generator().manual_seed(3)
     seen = []
     for _ in range(3):
@@ -608,6 +613,6 @@ def test_default_update_matches_record(name):
         m = algo.metrics()
         seen += [m["critic_loss"], m["q_mean"]]
     action = algo.act(torch.randn(4, OBS_DIM, generator=g), deterministic=True)[0].tolist()
-    losses, expected_action = DEFAULT_UPDATE_RECORD[name]
+    losses, expected_action = UPDATE_RECORD[(name, twin)]
     assert seen == pytest.approx(losses, rel=1e-5, abs=1e-6)
     assert action == pytest.approx(expected_action, rel=1e-4, abs=1e-6)

@@ -93,8 +93,8 @@ def test_options_are_named_in_a_fixed_order(default):
     assert setting_of(_with(default, algo__critic_lr=1e-4)) == "paper, critic lr 0.0001"
     assert setting_of(_with(default, algo__critic_lr=3e-4)) == "paper"
     ddpg = _with(default, algo={"name": "ddpg", "critic_layer_norm": False})
-    assert setting_of(ddpg) == "paper"  # read without the key: as the DDPG runs before it
-    assert setting_of(_with(ddpg, algo__twin_critics=True)) == "paper, twin critics"
+    assert setting_of(ddpg) == "paper, no twin critics"  # read without the key: as the DDPG runs before it
+    assert setting_of(_with(ddpg, algo__twin_critics=True)) == "paper"
     c = _with(default, task__obstacles__train_placement="between", task__target__train_region="wide",
               task__start__train_half_range=0.25, task__done_outside_blend=True)
     assert setting_of(c) == "paper, between, wide targets, starts ±0.25 rad, R_done unblended"
@@ -124,7 +124,7 @@ def test_another_difference_adds_a_hash_and_never_pools(default):
     assert setting_hash(ups) == setting_hash(default)
     assert settings_of({"a": default, "b": ups}) == {"a": "paper", "b": "paper, ups 0.5"}
     # runs of another task or algorithm differ anyway: they give nobody a hash
-    ddpg = _with(default, algo={"name": "ddpg", "actor_lr": 1e-4})
+    ddpg = _with(default, algo={"name": "ddpg", "actor_lr": 1e-4, "twin_critics": True})
     assert settings_of({"a": default, "b": ddpg}) == {"a": "paper", "b": "paper"}
 
 

@@ -159,7 +159,8 @@ SETTING_OPTIONS: tuple[tuple[str, object, Callable[[object], str]], ...] = (
     ("task.done_outside_blend", False, lambda v: "R_done unblended"),  # R_done added after the beta blend
     ("task.reward.avoid", "paper", lambda v: f"{v} R_avoid"),  # "bounded R_avoid": 0 beyond d_b
     ("algo.critic_layer_norm", False, lambda v: "critic LN"),
-    ("algo.twin_critics", False, lambda v: "twin critics"),  # DDPG's clipped double Q
+    # DDPG's clipped double Q, its default (SAC has no such key: never named)
+    ("algo.twin_critics", True, lambda v: "twin critics" if v else "no twin critics"),
     ("algo.critic_lr", 3e-4, lambda v: f"critic lr {v:g}"),  # "critic lr 0.0001"
     ("train.updates_per_step", 1.0, lambda v: f"ups {v:g}"),  # "ups 0.5"
 )

@@ -3,7 +3,7 @@
 The paper we reproduce gives no hyper-parameters; these are the usual ones (CleanRL's
 defaults except ``policy_frequency``: CleanRL delays the actor and target updates to every
 second critic step, TD3's trick; here they follow every critic step, as in the original
-DDPG), all fields of `DDPGConfig`:
+DDPG; and ``twin_critics``, on), all fields of `DDPGConfig`:
 
     hidden            (256, 256)  MLP widths, ReLU, for the actor and the critic
     actor_lr          3e-4        Adam
@@ -16,15 +16,16 @@ DDPG), all fields of `DDPGConfig`:
     policy_frequency  1           actor and targets updated on every k-th critic update
     critic_layer_norm False       LayerNorm after each hidden layer of the critic and its target
                                   (Linear -> LayerNorm -> ReLU; actor unchanged), as in SAC
-    twin_critics      False       two critics and the clipped double-Q target: the Bellman
+    twin_critics      True        two critics and the clipped double-Q target: the Bellman
                                   target takes the smaller of the two target critics, and the
                                   actor ascends the first (TD3's rule, Fujimoto et al. 2018;
-                                  no target-policy smoothing or delay). Against the critic's
-                                  overestimation (docs/matrix.md: DDPG's critic diverges)
+                                  no target-policy smoothing or delay). On because with one
+                                  critic its Q diverged on this task (docs/matrix.md: DDPG's
+                                  critic diverges)
 
-Actor: deterministic, tanh output in [-1, 1]. One critic Q(s, a) (two with
-``twin_critics``), with target copies of actor and critic. No target-policy smoothing or
-delayed actor (with them and twin critics, this would be TD3).
+Actor: deterministic, tanh output in [-1, 1]. Two critics Q1, Q2 (one without
+``twin_critics``, the original DDPG), with target copies of actor and critics. No
+target-policy smoothing or delayed actor (with them, this would be TD3).
 
 The update is CleanRL's, in the same order, with the gradients written out as in SAC
 (``nets.EnsembleMLP``, one member each). Seeding, acting, metrics and state dicts are
@@ -52,7 +53,7 @@ class DDPGConfig:
     exploration_noise: float = 0.1
     policy_frequency: int = 1
     critic_layer_norm: bool = False
-    twin_critics: bool = False
+    twin_critics: bool = True
 
     def __post_init__(self):
         normalise_config(self, floats=("actor_lr", "critic_lr", "gamma", "tau", "exploration_noise"),

@@ -1,5 +1,6 @@
 # DDPG hyper-parameters (the paper gives none): CleanRL defaults, except policy_frequency
-# (CleanRL: 2, TD3's delayed update; 1 here, as in the original DDPG).
+# (CleanRL: 2, TD3's delayed update; 1 here, as in the original DDPG) and twin_critics
+# (on: with one critic, its Q diverged on this task).
 # See dynarm/algos/ddpg.py for what each one does.
 name: ddpg
 hidden: [256, 256]
@@ -11,4 +12,4 @@ batch_size: 256
 exploration_noise: 0.1    # Gaussian, in action units (actions in [-1, 1])
 policy_frequency: 1
 critic_layer_norm: false  # true: Linear -> LayerNorm -> ReLU in each critic hidden layer (and target)
-twin_critics: false       # true: two critics, the smaller target critic in the Bellman target (clipped double Q)
+twin_critics: true        # two critics, the smaller target critic in the Bellman target (clipped double Q)
