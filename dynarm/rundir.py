@@ -67,8 +67,8 @@ def _is_number(v) -> bool:
 
 # Run settings added after runs were first recorded, with the value those older runs had.
 LATER_SETTINGS = {"reading": "paper", "compile": False, "record": True}
-LATER_ALGO_KEYS = {"critic_layer_norm": False}
-LATER_DDPG_KEYS = {"twin_critics": False}  # DDPG's alone
+# algorithm key -> (the value older runs had, the algorithms that have the key)
+LATER_ALGO_KEYS = {"critic_layer_norm": (False, ("sac", "ddpg")), "twin_critics": (False, ("ddpg",))}
 # (A run is resumed on the commit it started on: a checkpoint's config identity is that of
 # its config.yaml as written, which a later key changes.)
 
@@ -194,8 +194,11 @@ IDENTITY = {
 }
 
 
-def read_config(run_dir: Path) -> dict:
-    """``config.yaml`` as a mapping that names a dynarm run (the IDENTITY keys); RunDirError otherwise."""
+def read_config(run_dir: Path, *, filled: bool = True) -> dict:
+    """``config.yaml`` as a mapping that names a dynarm run (the IDENTITY keys); RunDirError
+    otherwise. ``filled``: with the keys added since older runs were recorded set to what those
+    runs did (:func:`fill_later_settings`); ``False``: as the trainer wrote it, whose
+    :func:`config_identity` its checkpoints carry."""
     path = Path(run_dir) / "config.yaml"
     if not Path(run_dir).is_dir():
         raise RunDirError(f"{run_dir}: no such run directory")
@@ -216,7 +219,7 @@ def read_config(run_dir: Path) -> dict:
             raise RunDirError(f"{path}: {e}") from None
         if not ok(v):
             raise RunDirError(f"{path}: {key}={v!r} must be {what}")
-    return fill_later_settings(c)
+    return fill_later_settings(c) if filled else c
 
 
 def fill_later_settings(c: dict) -> dict:
@@ -230,10 +233,8 @@ def fill_later_settings(c: dict) -> dict:
         if isinstance(task, dict):
             fill_later_keys(task)
     if isinstance(c.get("algo"), dict):
-        for key, value in LATER_ALGO_KEYS.items():
-            c["algo"].setdefault(key, value)
-        if c["algo"].get("name") == "ddpg":
-            for key, value in LATER_DDPG_KEYS.items():
+        for key, (value, algos) in LATER_ALGO_KEYS.items():
+            if c["algo"].get("name") in algos:
                 c["algo"].setdefault(key, value)
     return c
 

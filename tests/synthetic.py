@@ -20,6 +20,7 @@ import numpy as np
 import torch
 import yaml
 
+from dynarm.algos import DDPGConfig
 from dynarm.arm import ee_position, forward_kinematics
 from dynarm.config import flatten_keys
 from dynarm.readings import task_overrides
@@ -136,7 +137,7 @@ def config(task="DynArmEnv2", algo="sac", variant="improved", seed=0, episodes=2
             "obstacles": {"radius": 0.075, "height": 0.3, "centres": OBSTACLES0.tolist()},
             "table": {"top_z": 0.15, "thickness": 0.05, "x": [-0.7, 1.7], "y": [-1.3, 0.9], "hole_half_width": 0.3},
         },
-        "algo": {"name": algo, **({"twin_critics": True} if algo == "ddpg" else {})},  # DDPG's default
+        "algo": {"name": algo, **({"twin_critics": DDPGConfig.twin_critics} if algo == "ddpg" else {})},
         "variant": variant,
         "seed": seed,
         "episodes": episodes,

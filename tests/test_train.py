@@ -309,6 +309,28 @@ def test_ddpg_trains_and_evaluates(tmp_path):
     assert critic_probe.main([str(run), str(tmp_path / "no-run")]) == 2  # one bad run: an error, exit 2
 
 
+def test_critic_probe_reads_a_run_older_than_twin_critics(tmp_path):
+    """A one-critic DDPG run recorded before algo.twin_critics existed (its config.yaml lacks the
+    key, its checkpoint carries that config's identity) is probed with one critic, not today's two."""
+    import torch
+    import yaml
+
+    from dynarm import rundir
+    from dynarm.tools import critic_probe
+
+    train(tmp_path, "algo=ddpg", "algo.twin_critics=false", "episodes=2", "eval.at_end=false")
+    run = one_run(tmp_path)
+    c = yaml.safe_load((run / "config.yaml").read_text())
+    del c["algo"]["twin_critics"]
+    (run / "config.yaml").write_text(yaml.safe_dump(c))
+    ckpt = run / "checkpoints" / "latest.pt"
+    state = torch.load(ckpt, weights_only=True)
+    state["config_identity"] = rundir.config_identity(c)
+    torch.save(state, ckpt)
+    rows = critic_probe.probe(run, steps=10_000, draws=2)
+    assert len(rows) == 2 and all(math.isfinite(r["Q(s, a stored)"]) for r in rows)
+
+
 # ---------------------------------------------------------------------------- variants and switches
 TINY = ("episodes=3", "train.learning_starts=50", "algo.batch_size=32", "eval.at_end=false")
 SWITCHES = {

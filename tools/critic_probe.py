@@ -20,7 +20,6 @@ from pathlib import Path
 
 import polars as pl
 import torch
-import yaml
 
 from dynarm import rundir
 from dynarm.algos import make_algo
@@ -29,29 +28,21 @@ from dynarm.algos import make_algo
 def probe(run: Path, steps: int, draws: int, seed: int = 0) -> list[dict]:
     """One row per buffer slice of ``run``'s latest checkpoint (a RunDirError if it has none)."""
     path = run / "checkpoints" / "latest.pt"
-    try:
-        written = yaml.safe_load((run / "config.yaml").read_text())
-    except (OSError, yaml.YAMLError) as e:
-        raise rundir.RunDirError(f"{run}/config.yaml: {rundir.one_line(e)}") from None
-    if not isinstance(written, dict) or not isinstance(written.get("algo"), dict):
-        raise rundir.RunDirError(f"{run}/config.yaml is not a run config")
-    # the identity of the config as the trainer wrote it (a later commit's filled keys would change it)
-    state = rundir.load_checkpoint(path, rundir.config_identity(written))
+    # the checkpoint carries the identity of the config as the trainer wrote it; the agent is
+    # built from the filled one (a run older than a key had that key's old value, not today's default)
+    state = rundir.load_checkpoint(path, rundir.config_identity(rundir.read_config(run, filled=False)))
+    algo = rundir.read_config(run)["algo"]
     a, b = state["agent"], state["buffer"]
     with rundir.reading(path):
-        agent = make_algo(written["algo"]["name"], int(a["obs_dim"]), int(a["act_dim"]),
-                          {k: v for k, v in written["algo"].items() if k != "name"}, "cpu", 0)
+        agent = make_algo(algo["name"], int(a["obs_dim"]), int(a["act_dim"]),
+                          {k: v for k, v in algo.items() if k != "name"}, "cpu", 0)
         agent.load_state_dict(a)
         size = int(b["size"])
         obs, action, reward = (b[k][:size].float() for k in ("obs", "action", "reward"))
     gamma = float(agent.cfg.gamma)
-    act_dim = agent.act_dim
 
     def q1(s, act):
         return agent.q(torch.cat([s, act], -1))[0, :, 0]
-
-    def mu(s):
-        return torch.tanh(agent.actor(s)[0][:, :act_dim])
 
     g = torch.Generator().manual_seed(seed)
     rows = []
@@ -60,13 +51,14 @@ def probe(run: Path, steps: int, draws: int, seed: int = 0) -> list[dict]:
         if not len(s):
             continue
         with torch.no_grad():
-            q_buf, q_mu = q1(s, act), q1(s, mu(s))
+            mu = agent.policy(s, deterministic=True)
+            q_buf, q_mu = q1(s, act), q1(s, mu)
             q_uni = torch.stack([q1(s, torch.rand(act.shape, generator=g) * 2 - 1) for _ in range(draws)])
         rows.append({"run": run.name, "episodes": int(state["episodes_done"]), "slice": f"{name} {len(s)}",
                      "mean r": r.mean().item(), "r / (1 - gamma)": r.mean().item() / (1 - gamma),
                      "Q(s, a stored)": q_buf.mean().item(), "Q(s, mu(s))": q_mu.mean().item(),
                      "Q(s, uniform a)": q_uni.mean().item(), "Q spread over a": q_uni.std(0).mean().item(),
-                     "|a stored|": act.norm(dim=-1).mean().item(), "|mu(s)|": mu(s).norm(dim=-1).mean().item()})
+                     "|a stored|": act.norm(dim=-1).mean().item(), "|mu(s)|": mu.norm(dim=-1).mean().item()})
     return rows
 
 

@@ -13,8 +13,8 @@ ordered task, setting (the paper reading at its defaults, ``paper``, first), alg
 variant. The label (``tools.load.setting_of``) is the run's reading, then each option it
 changed from the default, in this order: ``task.obstacles.train_placement`` (e.g.
 ``between``), ``task.observation`` (``extended obs``), ``algo.critic_layer_norm``
-(``critic LN``), ``algo.twin_critics`` (``no twin critics``), ``train.updates_per_step`` (``ups 0.5``), ``episodes`` when not the task's
-``train_episodes`` (``4000 ep``); joined with ", ". Runs of one label trained otherwise in
+(``critic LN``), ``algo.twin_critics`` (``no twin critics``), ``train.updates_per_step``
+(``ups 0.5``), ``episodes`` when not the task's ``train_episodes`` (``4000 ep``); joined with ", ". Runs of one label trained otherwise in
 any other way (a hash of the config without seed, paths, execution details and the
 variant's own switches) get the label plus `` #<6 hex>`` and are not pooled either.
 """
@@ -88,7 +88,8 @@ SETTING_NOTE = (
     "changed from its default or from what the reading sets (where training places the cylinders and in what share "
     "of episodes, training targets, the spread of training starts, observation, R_done unblended = the terminal "
     "reward added after the β blend, bounded R_avoid = R_avoid zero beyond d_b, critic LN = critic layer norm, "
-    "no twin critics = DDPG with one critic (its default has two, with the clipped double-Q target), critic lr = the critics' Adam rate, ups = updates per env step, episodes when not the task's budget); a label "
+    "no twin critics = DDPG with one critic (its default has two, with the clipped double-Q target), "
+    "critic lr = the critics' Adam rate, ups = updates per env step, episodes when not the task's budget); a label "
     "shared by runs trained otherwise in another way ends in #<hash of that training config>."
 )
 

@@ -94,8 +94,8 @@ class DDPG(Agent):
 
         # --- critic: Bellman target from the target nets, bootstrapped unless truly terminal
         next_action = torch.tanh(self.actor_target.forward_cached(next_obs, "next")[0][0])
-        q_next = self.q_target.forward_cached(torch.cat([next_obs, next_action], -1), "next")[0][:, :, 0]
-        q_next = q_next.amin(0) if cfg.twin_critics else q_next[0]  # clipped double Q: the smaller
+        # clipped double Q with twin critics: the smaller (with one critic, its own value)
+        q_next = self.q_target.forward_cached(torch.cat([next_obs, next_action], -1), "next")[0][:, :, 0].amin(0)
         target = reward + (1.0 - terminated) * cfg.gamma * q_next
         q, q_acts = self.q.forward_cached(torch.cat([obs, action], -1), "data")
         td = q[:, :, 0] - target  # (critics, B)
