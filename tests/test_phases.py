@@ -36,9 +36,23 @@ def test_dips_finds_the_collapse(tmp_path):
 
     success = [False] * 10 + [True] * 20 + [False] * 5 + [True] * 15  # reaches 90 %, dips, recovers
     ep = pl.DataFrame({"episode": list(range(50)), "success": success})
-    d = phases.dips(ep, trail=10)
+    d = phases.dips(ep, trail=10, fall_after=0)
     assert d["first"] == 18  # episodes 9..18 hold 9 successes: the first window at 90 %
     assert abs(d["worst after"] - 0.5) < 1e-9 and d["final"] == 1.0
+    assert abs(d["fall"] - 0.5) < 1e-9 and d["from"] == 1.0 and abs(d["to"] - 0.5) < 1e-9 and d["at"] == 34
+
+
+def test_dips_finds_a_fall_before_the_run_reaches_90_percent():
+    import polars as pl
+
+    success = [True, False] * 10 + [False] * 10 + [True] * 10  # 50 %, falls to 0, climbs to 100 %
+    ep = pl.DataFrame({"episode": list(range(40)), "success": success})
+    d = phases.dips(ep, trail=10, fall_after=0)
+    assert d["first"] == 38 and d["worst after"] == 0.9  # "worst after 90 %" sees nothing
+    assert abs(d["from"] - 0.5) < 1e-9 and d["to"] == 0.0 and d["at"] == 28 and abs(d["fall"] - 0.5) < 1e-9
+    late = phases.dips(ep, trail=10, fall_after=30)  # peaks only from episode 30: the climb has no fall
+    assert late["fall"] == 0.0 and late["at"] >= 30
+    assert phases.dips(ep, trail=10, fall_after=100)["fall"] is None  # no window that late
 
 
 def test_scene_kind_tells_the_paper_scene_from_placed_cylinders():

@@ -18,7 +18,10 @@ velocity qdot_inv (1: the actor points where IK would; a collapse that stalls sh
 target shows as small actions turned away from it).
 
 ``--dips``: one line per run instead: the first episode its trailing training success
-reaches 90 %, the lowest it falls to after that (a collapse shows here), and its last value.
+reaches 90 %, the lowest it falls to after that (a collapse shows here), its last value, and
+the largest fall from an earlier peak wherever it happens (from → to, and the episode it
+bottoms out, counting peaks from episode 500 on, after the guided runs' hand-off from the
+guidance to the actor: a collapse before the run first reaches 90 % shows only here).
 
 RUN: a dataset (``datasets/<run>``) or an exported run (``results/runs/<group>/<run>``).
 """
@@ -92,15 +95,28 @@ def actions(steps: pl.DataFrame, starts: list[int], window: int) -> pl.DataFrame
     return pl.DataFrame(rows)
 
 
-def dips(episodes: pl.DataFrame, trail: int, reach: float = 0.9) -> dict:
+def dips(episodes: pl.DataFrame, trail: int, reach: float = 0.9, fall_after: int = 500) -> dict:
     """First episode the trailing-``trail`` success mean reaches ``reach``, the lowest it falls
-    to afterwards, and its final value (fractions; None where never reached)."""
+    to afterwards, and its final value (fractions; None where never reached); and the largest
+    fall from an earlier peak ("from", "to", "at": the peak, the bottom and the bottom's
+    episode), which also catches a collapse before ``reach`` is reached. Only peaks from
+    episode ``fall_after`` on count: the guided runs' first few hundred episodes succeed
+    under the guidance and fall when the actor takes over, a hand-off rather than a collapse."""
     s = episodes.sort("episode")["success"].cast(pl.Float64).rolling_mean(trail)
     ep = episodes.sort("episode")["episode"]
     hit = (s >= reach).arg_true()
     first = int(hit[0]) if hit.len() else None
+    v = s.fill_null(np.nan).to_numpy().copy()
+    v[ep.to_numpy() < fall_after] = np.nan
+    peak = np.fmax.accumulate(v)  # the highest trailing mean so far (NaN before fall_after and the first full window)
+    fall = np.nan_to_num(peak - v, nan=-1.0)
+    bottom = int(np.argmax(fall))
+    if np.isnan(v[bottom]):  # no full window from fall_after on
+        return {"first": None if first is None else int(ep[first]), "worst after": None if first is None else s[first:].min(),
+                "final": s[-1], "fall": None, "from": None, "to": None, "at": None}
     return {"first": None if first is None else int(ep[first]), "worst after": None if first is None else s[first:].min(),
-            "final": s[-1]}
+            "final": s[-1], "fall": max(float(fall[bottom]), 0.0), "from": float(peak[bottom]),
+            "to": float(v[bottom]), "at": int(ep[bottom])}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="split the windows by where the cylinders started (datasets only)")
     ap.add_argument("--actions", action="store_true",
                     help="per window: action size, executed speed, alignment with IK (datasets only)")
-    ap.add_argument("--dips", action="store_true", help="one line per run: first >= 90 %% success, worst dip after, final")
+    ap.add_argument("--dips", action="store_true", help="one line per run: first >= 90 %% success, worst dip after, final, largest fall")
     ap.add_argument("--trail", type=int, default=150, help="--dips: trailing window, episodes (default 150)")
     a = ap.parse_args(argv)
     if a.window < 1 or a.trail < 1:
@@ -141,7 +157,9 @@ def main(argv: list[str] | None = None) -> int:
                     rows.append({"run": name, "setting": ds.infos[name].setting,
                                  "first >= 90 % at": d["first"],
                                  "worst after %": None if d["worst after"] is None else 100 * d["worst after"],
-                                 "final %": 100 * d["final"]})
+                                 "final %": 100 * d["final"],
+                                 "largest fall %": None if d["fall"] is None else f"{100 * d['from']:.1f} → {100 * d['to']:.1f}",
+                                 "fall at": d["at"]})
             print(pl.DataFrame(rows))
             return 2 if ds.errors else 0
         failed = False  # a run this mode cannot show: said on stderr, and a non-zero exit
