@@ -111,12 +111,11 @@ def dips(episodes: pl.DataFrame, trail: int, reach: float = 0.9, fall_after: int
     peak = np.fmax.accumulate(v)  # the highest trailing mean so far (NaN before fall_after and the first full window)
     fall = np.nan_to_num(peak - v, nan=-1.0)
     bottom = int(np.argmax(fall))
-    if np.isnan(v[bottom]):  # no full window from fall_after on
-        return {"first": None if first is None else int(ep[first]), "worst after": None if first is None else s[first:].min(),
-                "final": s[-1], "fall": None, "from": None, "to": None, "at": None}
-    return {"first": None if first is None else int(ep[first]), "worst after": None if first is None else s[first:].min(),
-            "final": s[-1], "fall": max(float(fall[bottom]), 0.0), "from": float(peak[bottom]),
-            "to": float(v[bottom]), "at": int(ep[bottom])}
+    d = {"first": None if first is None else int(ep[first]), "worst after": None if first is None else s[first:].min(),
+         "final": s[-1], "fall": None, "from": None, "to": None, "at": None}
+    if not np.isnan(v[bottom]):  # else no full window from fall_after on
+        d.update({"fall": float(fall[bottom]), "from": float(peak[bottom]), "to": float(v[bottom]), "at": int(ep[bottom])})
+    return d
 
 
 def main(argv: list[str] | None = None) -> int:
