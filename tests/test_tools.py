@@ -277,6 +277,32 @@ def test_aggregate_and_improvement_hand_computed():
     assert poi.filter(pl.col("metric") == "steps_mean")["p_improvement"][0] == pytest.approx(7 / 12)
 
 
+def test_table3_success_ci_iqm_and_seeds_are_the_aggregates():
+    from dynarm.tools.tables import TABLE3_COLUMNS, TABLE3_SUCCESS_COLUMNS, table3, table3_markdown
+
+    n = 5
+    per_run = pl.DataFrame({
+        "task": ["DynArmEnv2"] * n, "eval_task": ["DynArmEnv2"] * n, "algo": ["sac"] * n, "variant": ["improved"] * n,
+        "seed": [4, 0, 3, 1, 2], "n_trials": [500] * n, "success_pct": [90.0, 10.0, 80.0, 20.0, 70.0],
+        **{c: [1.0] * n for c, _, _ in TABLE3_COLUMNS + TABLE3_SUCCESS_COLUMNS if c != "success_pct"},
+        "convergence_episode": [100.0] * n, "conv_window": [100] * n,
+    })
+    params = ConvergenceParams()
+    agg = aggregate(per_run, reps=500, metrics=["success_pct"])
+    r = table3(per_run, params, agg).row(0, named=True)
+    a = agg.row(0, named=True)
+    assert (r["success_ci_lo"], r["success_ci_hi"], r["success_iqm"]) == (a["ci_lo"], a["ci_hi"], a["iqm"])
+    # IQM of 10, 20, 70, 80, 90 trims one value each end (scipy.stats.trim_mean, 25 %): mean of 20, 70, 80
+    assert r["success_iqm"] == pytest.approx(170 / 3) and r["success_pct"] == pytest.approx(54.0)
+    assert r["success_per_seed"] == "10.0 / 20.0 / 70.0 / 80.0 / 90.0"  # seed order 0..4
+    md = table3_markdown(table3(per_run, params, agg), params)
+    assert f"[{a['ci_lo']:.1f}, {a['ci_hi']:.1f}]" in md and "56.67" in md
+    # without the aggregate, or with one seed, no interval is claimed
+    assert table3(per_run, params)["success_ci_lo"][0] is None
+    one = per_run.head(1)
+    assert "| –               |" in table3_markdown(table3(one, params, aggregate(one, reps=50)), params)
+
+
 # ----------------------------------------------------------------------------------------
 # the analysis command: tables and figures
 

@@ -1,7 +1,8 @@
 """Result tables (Markdown + CSV) from tools.stats frames.
 
 * ``table3``: laid out like the paper's Table 3 (one row per policy), our value beside the
-  paper's for every column; ours is the mean over seeds (CIs are in ``aggregate``).
+  paper's for every column; ours is the mean over seeds, success also with its bootstrap CI,
+  IQM and per-seed values (from ``aggregate``).
 * ``runs``: every statistic of every run.
 * ``aggregate``: across seeds of each task/setting/algo/variant: n, mean, 95 %
   stratified-bootstrap CI, IQM, per metric.
@@ -119,11 +120,17 @@ def _order(df: pl.DataFrame) -> pl.DataFrame:
     )
 
 
-def table3(per_run: pl.DataFrame, params: ConvergenceParams) -> pl.DataFrame:
-    """Paper-Table-3 layout, ours (mean over seeds) beside the paper's numbers."""
+def table3(per_run: pl.DataFrame, params: ConvergenceParams, agg: pl.DataFrame | None = None) -> pl.DataFrame:
+    """Paper-Table-3 layout, ours (mean over seeds) beside the paper's numbers.
+
+    With ``agg`` (:func:`tools.stats.aggregate` of the same runs), success also gets its 95 %
+    bootstrap CI and IQM from there — one computation for both tables; left blank where a
+    row's mean is not the aggregate's (its runs were evaluated on several tasks)."""
     metrics = [c for c, _, _ in TABLE3_COLUMNS + TABLE3_SUCCESS_COLUMNS] + ["convergence_episode"]
-    g = with_setting(per_run).group_by("task", "eval_task", "setting", "algo", "variant").agg(
+    per_run = per_run.sort("seed", nulls_last=True) if "seed" in per_run.columns else per_run
+    g = with_setting(per_run).group_by("task", "eval_task", "setting", "algo", "variant", maintain_order=True).agg(
         pl.len().alias("n_seeds"),
+        pl.col("success_pct").filter(pl.col("n_trials") > 0).cast(pl.Float64).alias("success_per_seed"),
         (pl.col("n_trials") > 0).sum().alias("n_evaluated"),
         pl.col("n_trials").filter(pl.col("n_trials") > 0).min().alias("trials_min"),
         pl.col("n_trials").max().alias("trials_max"),
@@ -146,6 +153,14 @@ def table3(per_run: pl.DataFrame, params: ConvergenceParams) -> pl.DataFrame:
             row["paper_" + c] = paper[i] if paper else None
         for c, _, _ in TABLE3_SUCCESS_COLUMNS:
             row[c] = r[c]
+        row.update(success_ci_lo=None, success_ci_hi=None, success_iqm=None)
+        if agg is not None and agg.height and r["success_pct"] is not None:
+            a = agg.filter((pl.col("task") == r["task"]) & pl.col("setting").eq_missing(r["setting"])
+                           & (pl.col("algo") == r["algo"]) & (pl.col("variant") == r["variant"])
+                           & (pl.col("metric") == "success_pct"))
+            if a.height == 1 and math.isclose(a["mean"][0], r["success_pct"], abs_tol=1e-9):
+                row.update(success_ci_lo=a["ci_lo"][0], success_ci_hi=a["ci_hi"][0], success_iqm=a["iqm"][0])
+        row["success_per_seed"] = " / ".join(f"{x:.1f}" for x in r["success_per_seed"])
         row["convergence_episode"] = r["convergence_episode"]
         row["n_converged"] = r["n_converged"]
         row["paper_convergence_episode"] = PAPER_CONVERGENCE.get((r["task"], r["algo"], r["variant"]))
@@ -160,6 +175,8 @@ def table3(per_run: pl.DataFrame, params: ConvergenceParams) -> pl.DataFrame:
         schema["paper_" + c] = pl.Float64
     for c, _, _ in TABLE3_SUCCESS_COLUMNS:
         schema[c] = pl.Float64
+    schema.update(success_ci_lo=pl.Float64, success_ci_hi=pl.Float64, success_iqm=pl.Float64,
+                  success_per_seed=pl.String)
     schema.update(convergence_episode=pl.Float64, n_converged=pl.Int64, paper_convergence_episode=pl.Int64,
                   conv_window=pl.Int64, conv_band_frac=pl.Float64)
     return pl.DataFrame(rows, schema=schema)
@@ -193,8 +210,10 @@ def markdown(df: pl.DataFrame) -> str:
 def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
     cols: dict[str, list[str]] = {"Trained on": [], "Setting": [], "Evaluated on": [], "Policy": [], "Seeds": [],
                                   "Trials": []}
-    for _, label, _ in TABLE3_COLUMNS:
+    for c, label, _ in TABLE3_COLUMNS:
         cols[label] = []
+        if c == "success_pct":
+            cols.update({"Success 95 % CI": [], "Success IQM": [], "Success % per seed": []})
         cols[label + " (paper)"] = []
     for _, label, _ in TABLE3_SUCCESS_COLUMNS:
         cols[label] = []
@@ -210,6 +229,11 @@ def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
         cols["Trials"].append("–" if not hi else (str(hi) if lo == hi else f"{lo}–{hi}"))
         for c, label, d in TABLE3_COLUMNS:
             cols[label].append(fmt(r[c], d))
+            if c == "success_pct":
+                lo, hi = r["success_ci_lo"], r["success_ci_hi"]
+                cols["Success 95 % CI"].append("–" if lo is None or math.isnan(lo) else f"[{lo:.1f}, {hi:.1f}]")
+                cols["Success IQM"].append(fmt(r["success_iqm"], 2))
+                cols["Success % per seed"].append(r["success_per_seed"] or "–")
             cols[label + " (paper)"].append(fmt(r["paper_" + c], d))
         for c, label, d in TABLE3_SUCCESS_COLUMNS:
             cols[label].append(fmt(r[c], d))
@@ -226,7 +250,9 @@ def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
         body,
         "",
         "Ours: mean over seeds of each run's evaluation (Seeds = evaluated runs / runs; Trials = evaluation "
-        "trials per run; CIs in aggregate.md, Wilson intervals per run in runs.md). Average reward = mean "
+        "trials per run); success also with the 95 % percentile bootstrap CI of that mean over seeds and the "
+        "interquartile mean (as aggregate.md; an interval needs two seeds), and every seed's own value in seed order "
+        "(Wilson intervals per run in runs.md). Average reward = mean "
         "episode return; variances are population variances (ddof = 0, as eval/results.json) over a run's "
         "trials; the first four of our columns are over all trials (successful or not), the (succ.) columns over "
         "the successful trials only — the paper's variances fit the latter (docs/suite.md). Paper: Table 3 (policies trained and "
@@ -378,7 +404,7 @@ def write_tables(per_run: pl.DataFrame, agg: pl.DataFrame, poi: pl.DataFrame, ou
     """Write table3 / runs / aggregate / improvement as .md and .csv; return the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    t3 = table3(per_run, params)
+    t3 = table3(per_run, params, agg)
     written = []
     for name, df, md in [
         ("table3", t3, table3_markdown(t3, params)),
