@@ -208,7 +208,7 @@ def test_analyze_a_directory_of_exports(runs, tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 0, err
     assert "no MCAP" not in err
-    for name in ("table3.md", "table3.csv", "runs.csv", "aggregate.csv", "improvement.csv", "load_report.txt",
+    for name in ("table3.md", "table3.csv", "table3_paper.md", "runs.csv", "aggregate.csv", "improvement.csv", "load_report.txt",
                  "fig7_returns_DynArmEnv2.png", "success_rate_DynArmEnv2.png", "rate_beta_DynArmEnv2.png",
                  "fig9_paths_DynArmEnv2_scenario0.png"):
         assert (tmp_path / "exp" / name).is_file(), name

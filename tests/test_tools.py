@@ -278,7 +278,7 @@ def test_aggregate_and_improvement_hand_computed():
 
 
 def test_table3_success_ci_iqm_and_seeds_are_the_aggregates():
-    from dynarm.tools.tables import TABLE3_COLUMNS, TABLE3_SUCCESS_COLUMNS, table3, table3_markdown
+    from dynarm.tools.tables import TABLE3_COLUMNS, TABLE3_SUCCESS_COLUMNS, table3, table3_markdown, table3_paper_markdown
 
     n = 5
     per_run = pl.DataFrame({
@@ -297,6 +297,12 @@ def test_table3_success_ci_iqm_and_seeds_are_the_aggregates():
     assert r["success_per_seed"] == "10.0 / 20.0 / 70.0 / 80.0 / 90.0"  # seed order 0..4
     md = table3_markdown(table3(per_run, params, agg), params)
     assert f"[{a['ci_lo']:.1f}, {a['ci_hi']:.1f}]" in md and "56.67" in md
+    short = table3_paper_markdown(table3(per_run, params, agg))
+    row = [c.strip() for c in next(ln for ln in short.splitlines() if "Improved SAC" in ln).split("|")[1:-1]]
+    assert row[3:7] == [f"54.0 [{a['ci_lo']:.1f}, {a['ci_hi']:.1f}]", "56.7", "10.0 / 20.0 / 70.0 / 80.0 / 90.0", "86.65"]
+    assert row[7] == "1.00 / 1.00 (11.70)" and row[-1] == "100 (6000)"
+    # a row trained elsewhere is not the paper's setting
+    assert "Improved SAC" not in table3_paper_markdown(table3(per_run.with_columns(task=pl.lit("DynArmEnv1")), params))
     # without the aggregate, or with one seed, no interval is claimed
     assert table3(per_run, params)["success_ci_lo"][0] is None
     one = per_run.head(1)

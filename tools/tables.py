@@ -1,5 +1,7 @@
 """Result tables (Markdown + CSV) from tools.stats frames.
 
+* ``table3_paper``: the rows of ``table3`` in the paper's own setting (trained and
+  evaluated on DynArmEnv2), narrow enough to read.
 * ``table3``: laid out like the paper's Table 3 (one row per policy), our value beside the
   paper's for every column; ours is the mean over seeds, success also with its bootstrap CI,
   IQM and per-seed values (from ``aggregate``).
@@ -267,6 +269,48 @@ def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
     ])
 
 
+def table3_paper_markdown(t3: pl.DataFrame) -> str:
+    """The paper's own setting only — trained and evaluated on DynArmEnv2 — in a table narrow
+    enough to read: success with its CI, IQM and seeds; reward and steps over all trials and
+    over successes, each beside the paper's; convergence. The same numbers as ``table3``."""
+    rows = t3.filter((pl.col("task") == PAPER_TASK) & (pl.col("eval_task") == PAPER_TASK)) if t3.height else t3
+    cols: dict[str, list[str]] = {k: [] for k in (
+        "Setting", "Policy", "Seeds", "Success % [95 % CI]", "IQM", "per seed", "paper",
+        "Avg reward: all / succ. (paper)", "Reward var: all / succ. (paper)", "Avg steps: all / succ. (paper)",
+        "Step var: all / succ. (paper)", "Convergence ep. (paper)")}
+    for r in rows.iter_rows(named=True):
+        lo, hi = r["success_ci_lo"], r["success_ci_hi"]
+        ci = "" if lo is None or math.isnan(lo) else f" [{lo:.1f}, {hi:.1f}]"
+        cols["Setting"].append(r["setting"] or "–")
+        cols["Policy"].append(r["policy"])
+        cols["Seeds"].append(f"{r['n_evaluated']}/{r['n_seeds']}")
+        cols["Success % [95 % CI]"].append(fmt(r["success_pct"], 1) + ci)
+        cols["IQM"].append(fmt(r["success_iqm"], 1))
+        cols["per seed"].append(r["success_per_seed"] or "–")
+        cols["paper"].append(fmt(r["paper_success_pct"], 2))
+        for label, c, d in (("Avg reward", "return", 2), ("Reward var", "return", 1), ("Avg steps", "steps", 1),
+                            ("Step var", "steps", 1)):
+            stat = "var" if "var" in label else "mean"
+            cols[f"{label}: all / succ. (paper)"].append(
+                f"{fmt(r[f'{c}_{stat}'], d)} / {fmt(r[f'{c}_success_{stat}'], d)} ({fmt(r[f'paper_{c}_{stat}'], d)})")
+        conv = r["convergence_episode"]
+        conv_s = "–" if conv is None else f"{conv:.0f}" + (
+            f" ({r['n_converged']}/{r['n_seeds']} conv.)" if r["n_converged"] != r["n_seeds"] else "")
+        cols["Convergence ep. (paper)"].append(f"{conv_s} ({fmt(r['paper_convergence_episode'])})")
+    body = markdown(pl.DataFrame(cols)) if rows.height else "_no runs trained and evaluated on DynArmEnv2_"
+    return "\n".join([
+        "# Table 3 in the paper's setting: trained and evaluated on DynArmEnv2",
+        "",
+        body,
+        "",
+        "The rows of table3.md trained on DynArmEnv2 (every column there; the definitions are its notes): success "
+        "as the mean over seeds with its 95 % bootstrap CI over seeds, its IQM and every seed in seed order; "
+        "average reward and steps and their variances over all trials, then over successful trials only, then the "
+        "paper's Table 3 in brackets; convergence episode (mean over the seeds that converged), the paper's in brackets.",
+        "",
+    ])
+
+
 def _compute_total(per_run: pl.DataFrame) -> str:
     if "train_hours" not in per_run.columns or per_run["train_hours"].drop_nulls().len() == 0:
         return "Compute: no training wall clock recorded."
@@ -408,6 +452,8 @@ def write_tables(per_run: pl.DataFrame, agg: pl.DataFrame, poi: pl.DataFrame, ou
     written = []
     for name, df, md in [
         ("table3", t3, table3_markdown(t3, params)),
+        ("table3_paper", t3.filter((pl.col("task") == PAPER_TASK) & (pl.col("eval_task") == PAPER_TASK))
+         if t3.height else t3, table3_paper_markdown(t3)),
         ("runs", _order(per_run), runs_markdown(per_run, params)),
         ("aggregate", _order(agg), aggregate_markdown(agg, params, reps)),
         ("improvement", poi, improvement_markdown(poi, params, reps)),
