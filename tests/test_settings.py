@@ -209,6 +209,19 @@ def test_analyze_two_settings(two_settings, tmp_path):
     assert (out / "fig9_paths_DynArmEnv2_scenario0.png").is_file()
 
 
+def test_analyze_one_setting(two_settings, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert analyze.main([str(two_settings), "--setting", "reachable", "--out", str(out), "--reps", "200", "-q"]) == 0
+    t3 = pl.read_csv(out / "table3.csv")
+    assert t3.select("setting", "variant").rows() == [("reachable", "traditional"), ("reachable", "improved")]
+    assert set(pl.read_csv(out / "runs.csv")["setting"].to_list()) == {"reachable"}
+    capsys.readouterr()
+    assert analyze.main([str(two_settings), "--setting", "varied", "--out", str(tmp_path / "x"), "-q"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == "error: no run has the setting 'varied'; the settings here: paper; reachable"
+    assert not (tmp_path / "x").exists()
+
+
 def _drawn(monkeypatch, make, read) -> list:
     """``read(figure)`` for every figure ``make()`` draws (figures are kept open to read them)."""
     plt.close("all")

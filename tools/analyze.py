@@ -8,6 +8,7 @@ path figure can show only the first ``tools.export.PATH_SCENARIOS`` scenarios
 and figures only (a warning). Datasets and exports mix. Writes into ``--out`` (created;
 files of the same name are replaced, nothing else is touched):
 
+* ``table3_paper.md/.csv``: its rows in the paper's own setting (trained on DynArmEnv2);
 * ``table3.md/.csv`` (paper Table 3 layout, paper values beside ours), ``runs.md/.csv``,
   ``aggregate.md/.csv``, ``improvement.md/.csv`` (see tools.tables);
 * ``fig7_returns_<task>.png``, ``success_rate_<task>.png``, ``rate_beta_<task>.png``,
@@ -18,6 +19,9 @@ files of the same name are replaced, nothing else is touched):
 
 Runs are pooled only within one training setting (reading and changed options, e.g.
 ``paper, between``; ``tools.load.setting_of``), shown as each table's Setting column.
+``--setting LABEL`` (repeatable) keeps only the runs of that setting, so that a protocol's
+figures are not crowded by every ablation: ``python -m dynarm.tools.analyze results/runs
+--setting varied --out docs/results/varied`` is the Table 3 matrix's.
 
 Exit status: 0 all inputs read; 2 results written but some inputs could not be read
 (listed, one line each: a damaged MCAP file or exported CSV, or a run directory whose
@@ -29,6 +33,7 @@ line, no traceback; ``DYNARM_DEBUG=1`` shows it).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import warnings
@@ -38,7 +43,7 @@ import polars as pl
 import torch
 
 from .figures import path_figures, training_figures
-from .load import TABLES, load, scene_config
+from .load import TABLES, Dataset, load, scene_config
 from .stats import ConvergenceParams, aggregate, improvement, run_stats
 from .suite_table import write_suite
 from .tables import write_tables
@@ -50,6 +55,17 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message: str):
         print(f"error: {message} (see --help)", file=sys.stderr)
         raise SystemExit(1)
+
+
+def only_settings(ds: Dataset, settings: set[str]) -> Dataset:
+    """``ds`` with only the runs of ``settings`` (their labels given among all of ``ds``'s runs)."""
+    keep = [n for n, i in ds.infos.items() if i.setting in settings]
+
+    def rows(df: pl.DataFrame) -> pl.DataFrame:
+        return df.filter(pl.col("run").is_in(keep)) if "run" in df.columns else df
+
+    return dataclasses.replace(ds, runs=rows(ds.runs), steps=rows(ds.steps), episodes=rows(ds.episodes),
+                               metrics=rows(ds.metrics), infos={n: ds.infos[n] for n in keep})
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -82,6 +98,9 @@ def _main(argv: list[str] | None) -> int:
     ap.add_argument("--no-cache", action="store_true", help="decode MCAP files without the parquet cache")
     ap.add_argument("--baselines-dir", type=Path, default=Path("results/suite/baselines"),
                     help="the suite's baseline results (default: results/suite/baselines)")
+    ap.add_argument("--setting", action="append", default=None, metavar="LABEL",
+                    help="only the runs of this training setting, as the tables' Setting column labels it "
+                         "(e.g. varied); repeat for several (default: every run)")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
     if args.window < 1 or not (0 < args.band < 1) or args.reps < 1:
@@ -89,8 +108,6 @@ def _main(argv: list[str] | None) -> int:
         return 1
     params = ConvergenceParams(window=args.window, band=args.band)
 
-    # The suite's results are small JSON files, in datasets and in exported runs alike.
-    suite_written = write_suite(args.runs, args.out, args.baselines_dir)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # load() collects the same messages; printed below
         # Training steps are the bulk of a run and no statistic needs them: leave them out.
@@ -100,6 +117,16 @@ def _main(argv: list[str] | None) -> int:
         print("error: no run directories found in " + ", ".join(args.runs)
               + " (a run directory has config.yaml or mcap/; train one with python -m dynarm.train)", file=sys.stderr)
         return 1
+    if args.setting:
+        known = sorted({i.setting for i in ds.infos.values() if i.setting})
+        missing = [s for s in args.setting if s not in known]
+        if missing:
+            print(f"error: no run has the setting {missing[0]!r}; the settings here: {'; '.join(known)}",
+                  file=sys.stderr)
+            return 1
+        ds = only_settings(ds, set(args.setting))
+    # The suite's results are small JSON files, in datasets and in exported runs alike.
+    suite_written = write_suite(args.runs, args.out, args.baselines_dir, args.setting)
     for e in ds.errors:
         print(f"error: {e}", file=sys.stderr)
     for w in ds.warnings:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import statistics
+from collections.abc import Iterable
 from pathlib import Path
 
 import polars as pl
@@ -288,12 +289,15 @@ def _set_order(df: pl.DataFrame, baselines: dict) -> list[str]:
     return [s for s in known if s in present] + sorted(present - set(known))
 
 
-def write_suite(roots: list[str], out: Path, baselines_dir: Path) -> list[Path]:
-    """``suite.md`` and ``suite.csv`` in ``out`` (nothing when no run or baseline has suite results)."""
+def write_suite(roots: list[str], out: Path, baselines_dir: Path, settings: Iterable[str] | None = None) -> list[Path]:
+    """``suite.md`` and ``suite.csv`` in ``out`` (nothing when no run or baseline has suite results);
+    with ``settings``, only the runs of those training settings (labelled among all of ``roots``)."""
     from dynarm.evaluate import load_baselines
 
     baselines = load_baselines(baselines_dir) if Path(baselines_dir).is_dir() else {}
     df = collect(roots, baselines)
+    if settings is not None and df.height:
+        df = df.filter(pl.col("setting").is_in(list(settings)))
     if not df.height and not baselines:
         return []
     out.mkdir(parents=True, exist_ok=True)
