@@ -274,6 +274,13 @@ def test_suite_table_across_runs(tmp_path):
     assert df["protocol"].n_unique() == 1  # the same training config but the seed
     assert "| DynArmEnv1 (paper) sac improved | 50.0 [25.0–75.0] (2) |" in text
     assert "| IK alone | 26.2 |" in text and f"| DynArmEnv1-sac-improved-s1 | paper | {proto} | crossing | 25.0 [" in text
+    # write_suite with settings keeps only those runs (analyze --setting)
+    from dynarm.tools.suite_table import write_suite
+
+    assert write_suite([str(tmp_path / "runs")], tmp_path / "all", tmp_path / "no-baselines", {"paper"})
+    assert "(paper) sac improved | 50.0" in (tmp_path / "all" / "suite.md").read_text()
+    assert write_suite([str(tmp_path / "runs")], tmp_path / "none", tmp_path / "no-baselines", {"varied"}) == []
+    assert not (tmp_path / "none").exists()
 
 
 def test_between_placement_puts_the_cylinders_near_the_path_clear_of_arm_and_target():
