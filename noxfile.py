@@ -30,7 +30,8 @@ def tests(session: nox.Session) -> None:
 @nox.session
 def analyze(session: nox.Session) -> None:
     """Tables and figures from recorded or exported runs: `nox -s analyze -- datasets/<run> ...` or
-    `nox -s analyze -- results/runs` (the committed exports, no MCAP needed; default: all of datasets/)."""
+    `nox -s analyze -- results/runs` (the committed exports, no MCAP needed; default: all of datasets/);
+    `nox -s analyze -- results/runs --setting varied --out docs/results/varied` is the Table 3 matrix alone."""
     _install(session)
     session.run("python", "-m", "dynarm.tools.analyze", *session.posargs)
 
