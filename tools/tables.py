@@ -209,6 +209,24 @@ def markdown(df: pl.DataFrame) -> str:
     return "\n".join([line(cols), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [line(r) for r in cells])
 
 
+def _success_ci(r: dict) -> str | None:
+    """A table3 row's success CI as ``[lo, hi]``; None where it has none (one seed, no aggregate)."""
+    lo, hi = r["success_ci_lo"], r["success_ci_hi"]
+    return None if lo is None or math.isnan(lo) else f"[{lo:.1f}, {hi:.1f}]"
+
+
+def _convergence(r: dict) -> str:
+    """A table3 row's convergence episode, with how many seeds converged when not all did."""
+    conv = r["convergence_episode"]
+    return "–" if conv is None else f"{conv:.0f}" + (f" ({r['n_converged']}/{r['n_seeds']} conv.)"
+                                                    if r["n_converged"] != r["n_seeds"] else "")
+
+
+def paper_setting(t3: pl.DataFrame) -> pl.DataFrame:
+    """The rows of a :func:`table3` frame in the paper's own setting: trained and evaluated on DynArmEnv2."""
+    return t3.filter((pl.col("task") == PAPER_TASK) & (pl.col("eval_task") == PAPER_TASK)) if t3.height else t3
+
+
 def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
     cols: dict[str, list[str]] = {"Trained on": [], "Setting": [], "Evaluated on": [], "Policy": [], "Seeds": [],
                                   "Trials": []}
@@ -232,17 +250,13 @@ def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
         for c, label, d in TABLE3_COLUMNS:
             cols[label].append(fmt(r[c], d))
             if c == "success_pct":
-                lo, hi = r["success_ci_lo"], r["success_ci_hi"]
-                cols["Success 95 % CI"].append("–" if lo is None or math.isnan(lo) else f"[{lo:.1f}, {hi:.1f}]")
+                cols["Success 95 % CI"].append(_success_ci(r) or "–")
                 cols["Success IQM"].append(fmt(r["success_iqm"], 2))
                 cols["Success % per seed"].append(r["success_per_seed"] or "–")
             cols[label + " (paper)"].append(fmt(r["paper_" + c], d))
         for c, label, d in TABLE3_SUCCESS_COLUMNS:
             cols[label].append(fmt(r[c], d))
-        conv = r["convergence_episode"]
-        cols["Convergence ep."].append(
-            "–" if conv is None else f"{conv:.0f}" + (f" ({r['n_converged']}/{r['n_seeds']} conv.)"
-                                                       if r["n_converged"] != r["n_seeds"] else ""))
+        cols["Convergence ep."].append(_convergence(r))
         cols["Convergence ep. (paper)"].append(fmt(r["paper_convergence_episode"]))
     body = markdown(pl.DataFrame(cols)) if t3.height else "_no runs_"
     windows = sorted({w for w in t3["conv_window"].drop_nulls().to_list()}) if t3.height else []
@@ -270,21 +284,20 @@ def table3_markdown(t3: pl.DataFrame, params: ConvergenceParams) -> str:
 
 
 def table3_paper_markdown(t3: pl.DataFrame) -> str:
-    """The paper's own setting only — trained and evaluated on DynArmEnv2 — in a table narrow
-    enough to read: success with its CI, IQM and seeds; reward and steps over all trials and
-    over successes, each beside the paper's; convergence. The same numbers as ``table3``."""
-    rows = t3.filter((pl.col("task") == PAPER_TASK) & (pl.col("eval_task") == PAPER_TASK)) if t3.height else t3
+    """The paper's own setting only (:func:`paper_setting`) in a table narrow enough to read:
+    success with its CI, IQM and seeds; reward and steps over all trials and over successes,
+    each beside the paper's; convergence. The same numbers as ``table3``."""
+    rows = paper_setting(t3)
     cols: dict[str, list[str]] = {k: [] for k in (
         "Setting", "Policy", "Seeds", "Success % [95 % CI]", "IQM", "per seed", "paper",
         "Avg reward: all / succ. (paper)", "Reward var: all / succ. (paper)", "Avg steps: all / succ. (paper)",
         "Step var: all / succ. (paper)", "Convergence ep. (paper)")}
     for r in rows.iter_rows(named=True):
-        lo, hi = r["success_ci_lo"], r["success_ci_hi"]
-        ci = "" if lo is None or math.isnan(lo) else f" [{lo:.1f}, {hi:.1f}]"
+        ci = _success_ci(r)
         cols["Setting"].append(r["setting"] or "–")
         cols["Policy"].append(r["policy"])
         cols["Seeds"].append(f"{r['n_evaluated']}/{r['n_seeds']}")
-        cols["Success % [95 % CI]"].append(fmt(r["success_pct"], 1) + ci)
+        cols["Success % [95 % CI]"].append(fmt(r["success_pct"], 1) + (f" {ci}" if ci else ""))
         cols["IQM"].append(fmt(r["success_iqm"], 1))
         cols["per seed"].append(r["success_per_seed"] or "–")
         cols["paper"].append(fmt(r["paper_success_pct"], 2))
@@ -293,10 +306,7 @@ def table3_paper_markdown(t3: pl.DataFrame) -> str:
             stat = "var" if "var" in label else "mean"
             cols[f"{label}: all / succ. (paper)"].append(
                 f"{fmt(r[f'{c}_{stat}'], d)} / {fmt(r[f'{c}_success_{stat}'], d)} ({fmt(r[f'paper_{c}_{stat}'], d)})")
-        conv = r["convergence_episode"]
-        conv_s = "–" if conv is None else f"{conv:.0f}" + (
-            f" ({r['n_converged']}/{r['n_seeds']} conv.)" if r["n_converged"] != r["n_seeds"] else "")
-        cols["Convergence ep. (paper)"].append(f"{conv_s} ({fmt(r['paper_convergence_episode'])})")
+        cols["Convergence ep. (paper)"].append(f"{_convergence(r)} ({fmt(r['paper_convergence_episode'])})")
     body = markdown(pl.DataFrame(cols)) if rows.height else "_no runs trained and evaluated on DynArmEnv2_"
     return "\n".join([
         "# Table 3 in the paper's setting: trained and evaluated on DynArmEnv2",
@@ -452,8 +462,7 @@ def write_tables(per_run: pl.DataFrame, agg: pl.DataFrame, poi: pl.DataFrame, ou
     written = []
     for name, df, md in [
         ("table3", t3, table3_markdown(t3, params)),
-        ("table3_paper", t3.filter((pl.col("task") == PAPER_TASK) & (pl.col("eval_task") == PAPER_TASK))
-         if t3.height else t3, table3_paper_markdown(t3)),
+        ("table3_paper", paper_setting(t3), table3_paper_markdown(t3)),
         ("runs", _order(per_run), runs_markdown(per_run, params)),
         ("aggregate", _order(agg), aggregate_markdown(agg, params, reps)),
         ("improvement", poi, improvement_markdown(poi, params, reps)),
