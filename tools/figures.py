@@ -178,7 +178,7 @@ def _curves_figure(train: pl.DataFrame, task: str, rows: Sequence[tuple[str, str
 
 def _smoothing_note(train: pl.DataFrame, params: ConvergenceParams) -> str:
     return (f"trailing mean over {common_window(train, params)} episodes; line: mean over seeds; "
-            f"band: 95 % bootstrap CI of that mean (none for n=1)")
+            f"band: 95 % bootstrap CI of that mean (none\u00a0for\u00a0n=1)")  # no-break spaces: the wrap keeps it whole
 
 
 def training_figures(episodes: pl.DataFrame, out: Path, params: ConvergenceParams = ConvergenceParams()) -> list[Path]:
