@@ -27,6 +27,9 @@ def test_iqm_equals_rliable(scores):
     assert iqm(scores) == pytest.approx(float(rly_metrics.aggregate_iqm(scores)), abs=1e-12)
 
 
+# rliable hands arch its RandomState through arch's deprecated `random_state` keyword; the
+# warning is theirs, not ours, and the seeded stream is the same.
+@pytest.mark.filterwarnings("ignore:random_state is deprecated:FutureWarning")
 @pytest.mark.parametrize("statistic", ["mean", "iqm"])
 def test_stratified_bootstrap_ci_agrees_with_rliable(scores, statistic):
     func = {"mean": lambda x: np.array([rly_metrics.aggregate_mean(x)]),
