@@ -20,9 +20,8 @@ files of the same name are replaced, nothing else is touched):
 Runs are pooled only within one training setting (reading and changed options, e.g.
 ``paper, between``; ``tools.load.setting_of``), shown as each table's Setting column.
 ``--setting LABEL`` (repeatable) keeps only the runs of that setting, so that a protocol's
-figures are not crowded by every ablation: ``python -m dynarm.tools.analyze results/runs
---setting varied --setting "varied, extended obs" --out docs/results/varied`` is the Table 3
-matrix's.
+figures are not crowded by every ablation (the Table 3 matrix's settings and command:
+docs/matrix.md).
 
 Exit status: 0 all inputs read; 2 results written but some inputs could not be read
 (listed, one line each: a damaged MCAP file or exported CSV, or a run directory whose
