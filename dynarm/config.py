@@ -22,6 +22,7 @@ TASKS_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parent
 CHOICES = {
     "observation": ("paper", "extended"),
     "ik_orientation": ("none", "hold"),
+    "guide": ("ik", "field", "residual"),
     "reward.avoid": ("paper", "bounded"),
     "target.train_region": ("nominal", "wide"),
     "obstacles.train_placement": ("nominal", "between"),
@@ -60,6 +61,7 @@ RANGES = {
 # Task parameters added after runs were first recorded, with the value that reproduces
 # those older runs: a run config without them is read as having them (fill_later_keys).
 LATER_KEYS = {
+    "guide": "ik",
     "reward.avoid": "paper",
     "target.train_region": "nominal",
     "target.wide_box": [[0.10, -0.75, 0.25], [1.10, 0.00, 0.50]],

@@ -13,7 +13,8 @@ VARIANTS: dict[str, tuple[bool, bool]] = {
 
 # How the agent acts and what it observes: evaluation keeps these from the run's own task,
 # and takes everything else (scene, scenarios) from the evaluation task.
-EXECUTION_SWITCHES = ("guidance", "adaptive_reward", "observation", "done_outside_blend", "ee_only", "ik_orientation")
+EXECUTION_SWITCHES = ("guidance", "adaptive_reward", "guide", "observation", "done_outside_blend", "ee_only",
+                      "ik_orientation")
 
 
 def switches(variant: str) -> dict[str, bool]:

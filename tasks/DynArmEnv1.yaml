@@ -14,6 +14,8 @@ train_episodes: 5000           # the paper's training budget; the trainer's defa
 # Switches: the four variants are combinations of the first two.
 guidance: true                 # IK-guided execution (paper eqs. 15-17)
 adaptive_reward: true          # beta-blended reward (paper eqs. 13-14)
+guide: ik                      # what guided execution blends the action with: ik (the paper) | field (the
+                               # potential field) | residual (the field kept at test time, the action added)
 observation: paper             # paper (12 numbers) | extended (+ obstacles rel. to the tip, + their velocities)
 done_outside_blend: false      # true: R_done added outside the beta blend
 ee_only: false                 # true: d_obs from the torch tip only, not the whole arm

@@ -7,7 +7,7 @@ import torch
 
 from dynarm import arm, baselines
 from dynarm.config import ConfigError, load_task_config
-from dynarm.task import geometry, make_env
+from dynarm.task import field, geometry, make_env
 
 torch.set_num_threads(1)  # small tensors: one thread is far faster than two here
 
@@ -74,11 +74,11 @@ def test_repulsion_pushes_the_arm_away_from_a_near_cylinder(env):
     centre = mid + out * (env.cfg["obstacles"]["radius"] + float(arm.CAPSULE_RADII[3]) + 0.03)
     centre[2] = 0.30
     env.set_obstacles(torch.stack([centre, FAR[0, 1]])[None])
-    params = baselines.FieldParams()
+    params = field.FieldParams()
     d_before = float(geometry.d_obs(frames, env.obstacle_pos, env.cfg)[0])
     assert 0 < d_before < params.d0
-    rep = baselines.repulsion_velocity(frames, env.obstacle_pos, env.cfg, params)
-    _, _, _, _, info = env.step(baselines.bound(rep, env.cfg["a_max"]) / env.cfg["a_max"])
+    rep = field.repulsion_velocity(frames, env.obstacle_pos, env.cfg, params)
+    _, _, _, _, info = env.step(field.bound(rep, env.cfg["a_max"]) / env.cfg["a_max"])
     assert not info["collision"][0]
     assert float(info["d_obs"][0]) > d_before + 0.005
 
@@ -87,12 +87,12 @@ def test_far_from_everything_the_field_is_ik(env):
     cfg = env.cfg
     q = Q_START + torch.tensor([0.0, -0.2, 0.0, 0.0, 0.0, 0.0])  # shoulder raised: the arm is 0.24 m above the table
     frames = arm.forward_kinematics(q)
-    params = baselines.FieldParams()
+    params = field.FieldParams()
     assert geometry.table_clearance(arm.capsule_segments(frames), arm.CAPSULE_RADII, cfg["table"]) > params.d0_table
     target = torch.tensor([[0.1, -0.35, 0.3]])
-    assert torch.count_nonzero(baselines.repulsion_velocity(frames, FAR, cfg, params)) == 0
-    field = baselines.field_velocity(frames, target, FAR, cfg, params, torch.zeros_like(FAR))
-    assert torch.equal(field, baselines.ik_velocity(frames, target, cfg))
+    assert torch.count_nonzero(field.repulsion_velocity(frames, FAR, cfg, params)) == 0
+    qdot_field = field.field_velocity(frames, target, FAR, cfg, params, torch.zeros_like(FAR))
+    assert torch.equal(qdot_field, field.ik_velocity(frames, target, cfg))
     # and through the controllers, on the env
     reset(env, 0)
     env.set_obstacles(FAR)
@@ -108,13 +108,13 @@ def test_field_is_batched():
     target = torch.tensor([[0.1, -0.35, 0.3]]).expand(3, 3)
     pos = torch.tensor(cfg["obstacles"]["centres"]).expand(3, 2, 3) + 0.03 * torch.rand(3, 2, 3, generator=g)
     vel = 0.1 * torch.rand(3, 2, 3, generator=g)
-    params = baselines.FieldParams()
+    params = field.FieldParams()
     frames = arm.forward_kinematics(q)
-    batched = baselines.field_velocity(frames, target, pos, cfg, params, vel)
+    batched = field.field_velocity(frames, target, pos, cfg, params, vel)
     assert batched.dtype == torch.float32 and batched.shape == (3, 6)
     assert batched.abs().max() <= cfg["a_max"] + 1e-6
     for i in range(3):
-        one = baselines.field_velocity(frames[i:i + 1], target[i:i + 1], pos[i:i + 1], cfg, params, vel[i:i + 1])
+        one = field.field_velocity(frames[i:i + 1], target[i:i + 1], pos[i:i + 1], cfg, params, vel[i:i + 1])
         assert torch.allclose(one, batched[i:i + 1], atol=1e-5)
 
 
@@ -130,3 +130,39 @@ def test_potential_field_solves_the_evaluation_scenarios(env):
         successes += int(info["success"][0])
     # measured: 20 of 20 (and 100 of the first 100; IK alone: 70); a margin for float rounding across machines
     assert successes >= 18
+
+
+@pytest.mark.parametrize("guide", ["field", "residual"])
+def test_field_guides_at_rate_0_move_as_the_potential_field(env, guide):
+    """guide=field at rate 0, and guide=residual at rate 0 (any action), execute the potential
+    field's step: the baseline the field-guided agents learn from is the one they are judged against."""
+    guided = make_env("DynArmEnv2", guide=guide)
+    try:
+        guided.set_rate(0.0)
+        act = baselines.make_controller("potential_field", env)
+        moved = False
+        for k in (0, 7):
+            reset(env, k)
+            reset(guided, k)
+            for _ in range(15):
+                a = act(env)
+                _, _, term, trunc, info = env.step(a)
+                # a random action must not matter at rate 0
+                _, _, g_term, _, g_info = guided.step(2 * torch.rand(6) - 1)
+                assert torch.allclose(info["qdot"], g_info["qdot"], atol=1e-5)
+                moved |= bool(info["qdot"].abs().max() > 0.1)
+                if term.any() or trunc.any() or g_term.any():
+                    break
+        assert moved
+        # at rate 1 the action counts: field adds it (residual) or replaces the field (field)
+        reset(guided, 0)
+        guided.set_rate(1.0)
+        _, _, _, _, g_info = guided.step(torch.zeros(6))
+        if guide == "field":
+            assert torch.count_nonzero(g_info["qdot"]) == 0
+        else:
+            reset(env, 0)
+            _, _, _, _, info = env.step(act(env))
+            assert torch.allclose(info["qdot"], g_info["qdot"], atol=1e-5) and g_info["qdot"].abs().max() > 0.1
+    finally:
+        guided.close()

@@ -23,7 +23,8 @@ def _batch(cfg, g):
 
 
 @pytest.mark.parametrize("switch", [{}, {"ik_orientation": "hold"}, {"ee_only": True}, {"guidance": False},
-                                    {"adaptive_reward": False}, {"done_outside_blend": True}])
+                                    {"adaptive_reward": False}, {"done_outside_blend": True}, {"guide": "field"},
+                                    {"guide": "residual"}])
 def test_compiled_kernels_equal_eager_batched(switch):
     cfg = load_task_config("DynArmEnv2", switch)
     g = torch.Generator().manual_seed(1)
@@ -32,7 +33,7 @@ def test_compiled_kernels_equal_eager_batched(switch):
     eager, fused = kernels.StepKernels(cfg, table, compile=False), kernels.StepKernels(cfg, table, compile=True)
     frames = arm.forward_kinematics(q)
     args = (frames, q, 2 * torch.rand(N, 6, generator=g) - 1, target, torch.rand(N, generator=g),
-            frames[:, -1, :3, :3], arm.Q_MIN.float(), arm.Q_MAX.float())
+            frames[:, -1, :3, :3], arm.Q_MIN.float(), arm.Q_MAX.float(), obstacles, 0.1 * torch.randn(N, 2, 3, generator=g))
     for a, b in zip(eager.plan(*args), fused.plan(*args)):
         torch.testing.assert_close(b, a, atol=1e-5, rtol=1e-4)  # float32 rounding, amplified by the 6x6 solve
     m_eager, m_fused = eager.measure(q, target, obstacles), fused.measure(q, target, obstacles)

@@ -260,7 +260,7 @@ class DynArmEnv(BaseEnv):
         measured = self._measured
         frames = measured[1] if measured is not None and torch.equal(measured[0], q) else arm.forward_kinematics(q)
         d_tar, qdot_inv, q_next, qdot = self.kernels.plan(frames, q, a, self.target, self.rate, self._R_hold,
-                                                          self._q_min, self._q_max)
+                                                          self._q_min, self._q_max, self.obstacle_pos, self.obstacle_vel)
         self._executed = {"q": q, "action": a, "qdot_inv": qdot_inv, "qdot": qdot, "d_tar": d_tar}
         if c["dynamic_obstacles"]:
             self.obstacle_motion.resample(self._rand(self.num_envs, 4))

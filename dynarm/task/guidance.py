@@ -1,23 +1,46 @@
-"""The executed joint step: the policy's action, alone or guided by the IK velocity.
+"""The executed joint step: the policy's action, alone, guided by a reference velocity, or added to the field's.
 
-Traditional execution ``qdot = a a_max``; guided (paper eqs. 15-17)
-``qdot = (qdot_inv (1 - rate) + a a_max rate) g`` with ``g = min(1, d_tar / delta)``
-(slows down inside the delta ball). Then ``q' = q + qdot dt``, clipped to the joint limits.
+``guide`` says what the guided execution blends the action with:
+
+* ``ik`` (the paper, eqs. 15-17): ``qdot = (qdot_inv (1 - rate) + a a_max rate) g`` with
+  ``g = min(1, d_tar / delta)`` (slows down inside the delta ball);
+* ``field``: the potential field's velocity in place of IK's,
+  ``qdot = qdot_field (1 - rate) + a a_max rate g`` (``qdot_field`` already slows its attraction by ``g``,
+  so at rate 0 the arm moves exactly as the ``potential_field`` baseline);
+* ``residual``: the field is kept, at training and at test time, and the action is a correction added to it,
+  ``qdot = bound(qdot_field + a a_max rate g)`` (uniformly scaled so no joint exceeds ``a_max``). Without
+  guidance the rate is 1 throughout. A residual policy is no longer the policy alone: it is its own variant.
+
+Traditional execution (``guidance=false``, guide ``ik`` or ``field``) is ``qdot = a a_max``. Then
+``q' = q + qdot dt``, clipped to the joint limits.
 """
 
 from __future__ import annotations
 
 import torch
 
+from dynarm.task.field import bound
+
+GUIDES = ("ik", "field", "residual")
+
 
 def next_q(q: torch.Tensor, action: torch.Tensor, qdot_inv: torch.Tensor, d_tar: torch.Tensor, rate: torch.Tensor, *,
-           guidance: bool, a_max: float, delta: float, dt: float, q_min: torch.Tensor, q_max: torch.Tensor) -> torch.Tensor:
+           guidance: bool, a_max: float, delta: float, dt: float, q_min: torch.Tensor, q_max: torch.Tensor,
+           guide: str = "ik", qdot_field: torch.Tensor | None = None) -> torch.Tensor:
     """(N, 6) ``q'`` from joints ``q``, action ``a`` in [-1, 1] and ``qdot_inv`` (N, 6),
-    ``d_tar`` (N,) at ``q`` and the guidance ``rate`` (N,). The executed velocity is
-    ``(q' - q) / dt`` (less than commanded where a joint limit clips)."""
+    ``d_tar`` (N,) at ``q`` and the guidance ``rate`` (N,); ``qdot_field`` (N, 6) for the guides
+    ``field`` and ``residual``. The executed velocity is ``(q' - q) / dt`` (less than commanded
+    where a joint limit clips)."""
     qdot = action * a_max
-    if guidance:
+    if guide == "residual":
+        g = torch.clamp(d_tar / delta, max=1.0)
+        r = rate[:, None] if guidance else 1.0
+        qdot = bound(qdot_field + qdot * r * g[:, None], a_max)
+    elif guidance:
         g = torch.clamp(d_tar / delta, max=1.0)
         r = rate[:, None]
-        qdot = (qdot_inv * (1 - r) + qdot * r) * g[:, None]
+        if guide == "field":
+            qdot = qdot_field * (1 - r) + qdot * r * g[:, None]
+        else:  # the paper's; kept as written so that runs before the other guides replay bit for bit
+            qdot = (qdot_inv * (1 - r) + qdot * r) * g[:, None]
     return torch.clamp(q + qdot * dt, q_min, q_max)

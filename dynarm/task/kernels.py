@@ -26,20 +26,26 @@ from collections.abc import Callable
 import torch
 
 from dynarm import arm
-from dynarm.task import geometry, guidance, rewards
+from dynarm.task import field, geometry, guidance, rewards
 from dynarm.task.obstacles import fold_path
 
 
-def plan(frames, q, action, target, rate, R_hold, q_min, q_max, *, cfg: dict):
-    """(d_tar, qdot_inv, q_next, qdot) at joints ``q`` whose FK is ``frames``."""
+def plan(frames, q, action, target, rate, R_hold, q_min, q_max, obstacle_pos, obstacle_vel, *, cfg: dict):
+    """(d_tar, qdot_inv, q_next, qdot) at joints ``q`` whose FK is ``frames``; the cylinders'
+    ``obstacle_pos`` and ``obstacle_vel`` (N, 2, 3) feed the potential field of the guides that use it."""
     ik = cfg["ik"]
     d_tar = (arm.ee_position(frames) - target).norm(dim=-1)
     qdot_inv = arm.dls_velocity(
         frames, target, gain=ik["gain"], v_max=ik["v_max"], damping=ik["damping"], qdot_max=cfg["a_max"],
         orientation_target=R_hold if cfg["ik_orientation"] == "hold" else None, w_max=ik["w_max"],
     )
+    guide = cfg["guide"]
+    qdot_field = None
+    if guide == "residual" or (guide == "field" and cfg["guidance"]):
+        qdot_field = field.field_velocity(frames, target, obstacle_pos, cfg, field.FieldParams(), obstacle_vel)
     q_next = guidance.next_q(q, action, qdot_inv, d_tar, rate, guidance=cfg["guidance"], a_max=cfg["a_max"],
-                             delta=cfg["reward"]["delta"], dt=cfg["dt"], q_min=q_min, q_max=q_max)
+                             delta=cfg["reward"]["delta"], dt=cfg["dt"], q_min=q_min, q_max=q_max,
+                             guide=guide, qdot_field=qdot_field)
     return d_tar, qdot_inv, q_next, (q_next - q) / cfg["dt"]
 
 
