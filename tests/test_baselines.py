@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 import torch
 
 from dynarm import arm, baselines
 from dynarm.config import ConfigError, load_task_config
-from dynarm.task import field, geometry, make_env
+from dynarm.task import field, geometry, make_env, suite
+from dynarm.task.scenarios import make_scenarios
 
 torch.set_num_threads(1)  # small tensors: one thread is far faster than two here
 
@@ -166,3 +169,27 @@ def test_field_guides_at_rate_0_move_as_the_potential_field(env, guide):
             assert torch.allclose(info["qdot"], g_info["qdot"], atol=1e-5) and g_info["qdot"].abs().max() > 0.1
     finally:
         guided.close()
+
+
+def _field_episode(env, set_name: str, k: int, params) -> str:
+    env.use_scenarios(suite.get_set(set_name, env.cfg))
+    try:
+        env.reset(options={"scenario": torch.tensor([k])})
+        act = baselines.make_controller("potential_field", env, params=params)
+        for _ in range(env.max_episode_steps):
+            _, _, term, trunc, info = env.step(act(env))
+            if term.any() or trunc.any():
+                break
+        return "success" if info["success"].item() else "collision" if info["collision"].item() else "timeout"
+    finally:
+        env.use_scenarios(functools.partial(make_scenarios, env.cfg))
+
+
+@pytest.mark.parametrize("k", [34, 72])
+def test_field_look_ahead_is_what_solves_a_crossing_scene(env, k):
+    """Crossing scenarios 34 and 72: a cylinder comes at the arm; the field yields in time only by
+    taking it ``lookahead`` s ahead (without it, a collision). Elsewhere the look-ahead also costs
+    (it lost 11 of the first 100 crossing scenes and won these 2), so the test pins the mechanism,
+    not a claim that it helps on average."""
+    assert _field_episode(env, "crossing", k, field.FieldParams()) == "success"
+    assert _field_episode(env, "crossing", k, field.FieldParams(lookahead=0.0)) == "collision"
