@@ -19,23 +19,23 @@ one ``error:`` line and exit status 2.
 on them once, and every run's suite table shows them beside the policy. Each suite result
 also keeps every trial's outcome, steps, return, path length and clearance (``per_trial``,
 :func:`per_trial`), so a run's summary compares it with the baselines scene by scene
-(:func:`dynarm.tools.suite_table.head_to_head`): scenario *i* is the same scene for both.
+(:mod:`dynarm.head_to_head`): scenario *i* is the same scene for both.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
-import statistics
 import sys
 import time
 from pathlib import Path
 
 import torch
 
-from dynarm import rundir
+from dynarm import cli, rundir
 from dynarm.config import ConfigError
+from dynarm.head_to_head import head_to_head_markdown
+from dynarm.trial_stats import table3
 
 
 def evaluate_run(run_dir: Path, *, trials: int | None = None, rate: float | None = None, force: bool = False,
@@ -124,7 +124,7 @@ def rollout(env, act, scenarios, recorder, *, progress: bool, desc: str) -> list
 
 def path_length(steps: list[dict]) -> float:
     """The end effector's polyline in m, from the start tip (FK of step 0's ``q``) through every
-    step's ``ee_pos`` (as ``tools.stats.episode_metrics`` measures it from recorded steps)."""
+    step's ``ee_pos`` (as ``dynarm.tools.stats.episode_metrics`` measures it from recorded steps)."""
     from dynarm import arm
 
     start = arm.ee_position(arm.forward_kinematics(torch.tensor([steps[0]["q"]], dtype=torch.float64)))
@@ -279,28 +279,6 @@ def load_baselines(directory: Path) -> dict:
     return out
 
 
-def table3(summaries: list[dict]) -> dict:
-    """The paper's Table 3 columns (population variances) over all trials, the same over the
-    successful trials only (``*_success``; None without a success), and the success,
-    collision and timeout rates with Wilson 95 % intervals (``*_ci``, in %)."""
-    from dynarm.tools.stats import wilson_interval
-
-    k = len(summaries)
-    out = {}
-    for outcome in ("success", "collision", "timeout"):
-        hits = sum(s[outcome] for s in summaries)
-        out[f"{outcome}_pct"] = 100.0 * hits / k
-        out[f"{outcome}_ci"] = [100.0 * v for v in wilson_interval(hits, k)]
-    for suffix, chosen in (("", summaries), ("_success", [s for s in summaries if s["success"]])):
-        ret = [s["return"] for s in chosen]
-        steps = [s["length"] for s in chosen]
-        out[f"avg_reward{suffix}"] = statistics.fmean(ret) if chosen else None
-        out[f"reward_var{suffix}"] = statistics.pvariance(ret) if chosen else None
-        out[f"avg_steps{suffix}"] = statistics.fmean(steps) if chosen else None
-        out[f"step_var{suffix}"] = statistics.pvariance(steps) if chosen else None
-    return out
-
-
 def _num(v, fmt: str) -> str:
     return "–" if v is None else format(v, fmt)
 
@@ -326,9 +304,7 @@ def suite_markdown(run: str, results: dict, baselines: dict) -> str:
     """One table: per set, the policy's outcome rates (Wilson 95 % intervals), its Table 3
     columns over all trials and over successes, and the baselines' success beside it; then
     the policy against the potential field and IK alone scene by scene
-    (:func:`dynarm.tools.suite_table.head_to_head_markdown`)."""
-    from dynarm.tools.suite_table import head_to_head_markdown
-
+    (:func:`dynarm.head_to_head.head_to_head_markdown`)."""
     lines = [f"Suite evaluation of {run} (success / collision / timeout in %, Wilson 95 % intervals; "
              "reward and steps over all trials | over successes)", "",
              "| Set | Success % | Collision % | Timeout % | Avg reward | Avg steps | Avg reward (succ.) | Avg steps (succ.) "
@@ -352,7 +328,12 @@ BASELINES_DIR = Path("results/suite/baselines")  # where --baselines writes and 
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description="Evaluate trained dynarm runs on their seeded scenarios or on the suite.")
+    return cli.run(lambda: _main(argv), argv)
+
+
+def _main(argv: list[str] | None) -> None:
+    p = cli.OneLineParser(prog="python -m dynarm.evaluate",
+                          description="Evaluate trained dynarm runs on their seeded scenarios or on the suite.")
     p.add_argument("run_dirs", type=Path, nargs="*", help="run directories (datasets/<run> or exported results/runs/<run>)")
     p.add_argument("--suite", action="store_true", help="every set of the evaluation suite (dynarm/task/suite.yaml)")
     p.add_argument("--set", dest="sets", action="append", metavar="NAME", help="one set of the suite (repeatable)")
@@ -364,21 +345,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--force", action="store_true", help="set an earlier evaluation aside and evaluate again")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
-    try:
-        from dynarm.task.suite import set_names
+    from dynarm.task.suite import set_names
 
-        sets = set_names() if a.suite else a.sets
-        if a.baselines:
-            evaluate_baselines(sets or set_names(), a.baselines_dir, trials=a.trials, progress=not a.no_progress)
-        elif not a.run_dirs:
-            raise ConfigError("name a run directory (or --baselines)")
-        for run_dir in a.run_dirs:
-            evaluate_run(run_dir, trials=a.trials, rate=a.rate, force=a.force, progress=not a.no_progress, sets=sets,
-                         baselines_dir=a.baselines_dir)
-    except ConfigError as e:  # (RunDirError is one)
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
+    sets = set_names() if a.suite else a.sets
+    if a.baselines:
+        evaluate_baselines(sets or set_names(), a.baselines_dir, trials=a.trials, progress=not a.no_progress)
+    elif not a.run_dirs:
+        raise ConfigError("name a run directory (or --baselines)")
+    for run_dir in a.run_dirs:
+        evaluate_run(run_dir, trials=a.trials, rate=a.rate, force=a.force, progress=not a.no_progress, sets=sets,
+                     baselines_dir=a.baselines_dir)
 
 
 if __name__ == "__main__":

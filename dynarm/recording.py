@@ -64,7 +64,7 @@ __all__ = [
     "SCHEMA_NAMES",
     "FORMAT_VERSION",
     "RunRecorder",
-    "read_config",
+    "read_mcap_config",
     "step_topic",
     "episode_topic",
     "scene_topic",
@@ -387,7 +387,7 @@ class RunRecorder:
         self.close()
 
 
-def read_config(mcap_path: Path | str) -> dict:
+def read_mcap_config(mcap_path: Path | str) -> dict:
     """The run config stored in an MCAP file's ``config`` metadata (works on crashed files)."""
     path = Path(mcap_path)
     with open(path, "rb") as f:

@@ -149,13 +149,30 @@ _CAPS_ENDS = _capsule_ends()
 
 
 def scene_task_config(config: dict, split: str) -> dict:
-    """The task config whose geometry a split was recorded in (as ``tools.load.scene_config``):
-    evaluation files carry ``eval_task_config`` (or ``eval.task_config``), training ``task``."""
+    """The task config whose geometry (obstacles, table) a split of a run was recorded in, from
+    the run's config (``config.yaml``, or the one an MCAP file carries).
+
+    Training ran in the run's own ``task``. Evaluation: the ``eval_task_config`` an evaluation
+    file carries, else the run's ``eval.task_config``; a run from before that key existed stands
+    for ``tasks/<eval.task>.yaml`` as it is now, and the run's own task where there is no such
+    task (or ``eval.task`` is the run's task). {} for a config without a task.
+    """
+    own = config.get("task") if isinstance(config.get("task"), dict) else {}
+    if split != "eval":
+        return own
     ev = config.get("eval") if isinstance(config.get("eval"), dict) else {}
-    for c in ((config.get("eval_task_config"), ev.get("task_config")) if split == "eval" else ()):
-        if isinstance(c, dict):
-            return c
-    return config["task"] if isinstance(config.get("task"), dict) else {}
+    for recorded in (config.get("eval_task_config"), ev.get("task_config")):
+        if isinstance(recorded, dict):
+            return recorded
+    name = ev.get("task")
+    if not name or name == own.get("name"):
+        return own
+    from dynarm.config import ConfigError, load_task_config
+
+    try:
+        return load_task_config(name)
+    except (ConfigError, OSError):  # a task that no longer exists
+        return own
 
 
 def z_to(d: np.ndarray) -> np.ndarray:

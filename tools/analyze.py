@@ -23,18 +23,17 @@ Runs are pooled only within one training setting (reading and changed options, e
 figures are not crowded by every ablation (the Table 3 matrix's settings and command:
 docs/matrix.md).
 
-Exit status: 0 all inputs read; 2 results written but some inputs could not be read
+Exit status: 0 all inputs read; 2 bad input: nothing to analyse or bad arguments (one
+``error:`` line, nothing written), or results written but some inputs could not be read
 (listed, one line each: a damaged MCAP file or exported CSV, or a run directory whose
 ``config.yaml`` or checkpoint is broken — its data are still analysed, with the config stored
-in its MCAP); 1 nothing to analyse, bad arguments or an unexpected failure (one ``error:``
-line, no traceback; ``DYNARM_DEBUG=1`` shows it).
+in its MCAP); 1 an unexpected failure (one ``error:`` line; ``--debug`` or ``DYNARM_DEBUG=1``
+shows the traceback).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import os
 import sys
 import warnings
 from pathlib import Path
@@ -42,19 +41,15 @@ from pathlib import Path
 import polars as pl
 import torch
 
+from dynarm import cli
+from dynarm.scene_msgs import scene_task_config
+
 from .figures import path_figures, training_figures
-from .load import TABLES, Dataset, load, scene_config
+from .load import Dataset, load
+from .mcap_file import TABLES, LoadError
 from .stats import ConvergenceParams, aggregate, improvement, run_stats
 from .suite_table import write_suite
 from .tables import write_tables
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line (and exit status 1), like every other error."""
-
-    def error(self, message: str):
-        print(f"error: {message} (see --help)", file=sys.stderr)
-        raise SystemExit(1)
 
 
 def only_settings(ds: Dataset, settings: set[str]) -> Dataset:
@@ -70,20 +65,11 @@ def only_settings(ds: Dataset, settings: set[str]) -> Dataset:
 
 def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)  # only a few forward kinematics; leave the cores to training
-    try:
-        return _main(argv)
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 1
-    except Exception as e:  # one line, not a traceback (see module doc)
-        if os.environ.get("DYNARM_DEBUG"):
-            raise
-        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
-        return 1
+    return cli.run(lambda: _main(argv), argv, bad_input=(LoadError,))
 
 
 def _main(argv: list[str] | None) -> int:
-    ap = OneLineParser(prog="python -m dynarm.tools.analyze", description=__doc__.split("\n\n")[0])
+    ap = cli.OneLineParser(prog="python -m dynarm.tools.analyze", description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="*", default=["datasets"],
                     help="run directories, directories holding runs, or globs (default: datasets)")
     ap.add_argument("--out", default="results", type=Path, help="output directory (default: results)")
@@ -104,8 +90,7 @@ def _main(argv: list[str] | None) -> int:
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
     if args.window < 1 or not (0 < args.band < 1) or args.reps < 1:
-        print("error: --window must be >= 1, --band in (0, 1), --reps >= 1", file=sys.stderr)
-        return 1
+        raise cli.BadInput("--window must be >= 1, --band in (0, 1), --reps >= 1")
     params = ConvergenceParams(window=args.window, band=args.band)
 
     with warnings.catch_warnings():
@@ -114,16 +99,13 @@ def _main(argv: list[str] | None) -> int:
         ds = load(args.runs, tables={"train": ["episodes", "metrics"], "eval": list(TABLES)},
                   use_cache=not args.no_cache, progress=not args.quiet)
     if not ds.infos:
-        print("error: no run directories found in " + ", ".join(args.runs)
-              + " (a run directory has config.yaml or mcap/; train one with python -m dynarm.train)", file=sys.stderr)
-        return 1
+        raise cli.BadInput("no run directories found in " + ", ".join(args.runs)
+                            + " (a run directory has config.yaml or mcap/; train one with python -m dynarm.train)")
     if args.setting:
         known = sorted({i.setting for i in ds.infos.values() if i.setting})
         missing = [s for s in args.setting if s not in known]
         if missing:
-            print(f"error: no run has the setting {missing[0]!r}; the settings here: {'; '.join(known)}",
-                  file=sys.stderr)
-            return 1
+            raise cli.BadInput(f"no run has the setting {missing[0]!r}; the settings here: {'; '.join(known)}")
         ds = only_settings(ds, set(args.setting))
     # The suite's results are small JSON files, in datasets and in exported runs alike.
     suite_written = write_suite(args.runs, args.out, args.baselines_dir, args.setting)
@@ -136,8 +118,8 @@ def _main(argv: list[str] | None) -> int:
         print("analysed the suite results only (no recordings); wrote:\n" + "\n".join(f"  {p}" for p in suite_written))
         return 0
     if ds.episodes.height == 0 and ds.steps.height == 0:
-        print("error: nothing to analyse: no readable recordings in " + ", ".join(args.runs), file=sys.stderr)
-        return 1
+        cli.print_error("nothing to analyse: no readable recordings in " + ", ".join(args.runs))
+        return cli.BAD_INPUT
 
     per_run, notes = run_stats(ds, params)
     for n in notes:
@@ -151,7 +133,7 @@ def _main(argv: list[str] | None) -> int:
     written += training_figures(ds.episodes, out, params)
     ev_steps = ds.steps.filter(pl.col("split") == "eval")
     if ev_steps.height:
-        radius = {name: (scene_config(info, "eval").get("obstacles") or {}).get("radius")
+        radius = {name: (scene_task_config(info.config, "eval").get("obstacles") or {}).get("radius")
                   for name, info in ds.infos.items()}
         written += path_figures(ev_steps, ds.episodes.filter(pl.col("split") == "eval"), out, args.scenario, radius,
                                 {name: info.eval_task for name, info in ds.infos.items()})

@@ -38,7 +38,9 @@ import polars.selectors as cs
 import torch
 
 from dynarm import rundir
-from .load import EXPORT_FILES, RUN_COLUMNS, TRIAL_METRICS, flatten, load
+from .exported import EXPORT_FILES, TRIAL_METRICS, flatten
+from .load import load
+from .runs import RUN_COLUMNS
 from .stats import EPISODE_KEYS, episode_metrics, eval_episodes
 
 EPISODE_COLUMNS = ("episode", "return", "length", "success", "collision", "timeout", "rate", "beta_mean", "d_obs_min",

@@ -30,7 +30,7 @@ import torch
 from matplotlib.patches import Circle
 
 from dynarm.arm import ee_position, forward_kinematics
-from .load import setting_order
+from .settings import setting_order
 from .stats import ConvergenceParams, effective_window, smooth, with_setting
 from .tables import ALGO_LABEL, VARIANT_LABEL, VARIANT_ORDER, policy_label
 

@@ -58,9 +58,14 @@ import scipy.stats
 import torch
 
 from dynarm.arm import ee_position, forward_kinematics
-from .load import TRIAL_METRICS, setting_order
+from dynarm.trial_stats import table3
+from .exported import TRIAL_METRICS
+from .settings import setting_order
 
 GROUP = ("task", "setting", "algo", "variant")
+# run_stats' Table 3 columns, <what>[_success]_<stat>, and dynarm.trial_stats.table3's key of each.
+TABLE3_KEYS = (("return", "mean", "avg_reward"), ("return", "var", "reward_var"), ("steps", "mean", "avg_steps"),
+               ("steps", "var", "step_var"))
 
 
 def with_setting(per_run: pl.DataFrame) -> pl.DataFrame:
@@ -69,14 +74,6 @@ def with_setting(per_run: pl.DataFrame) -> pl.DataFrame:
 
 # ----------------------------------------------------------------------------------------
 # small statistics
-
-
-def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval for a binomial proportion (scipy's implementation)."""
-    if n <= 0:
-        return (float("nan"), float("nan"))
-    ci = scipy.stats.binomtest(int(successes), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
-    return (float(ci.low), float(ci.high))
 
 
 def iqm(scores) -> float:
@@ -313,29 +310,17 @@ def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.D
         row: dict = {"run": name, "task": info.task, "setting": info.setting, "algo": info.algo,
                      "variant": info.variant, "seed": info.seed, "eval_task": info.eval_task, "n_trials": n}
         if n:
-            k = int(e["success"].sum())
-            lo, hi = wilson_interval(k, n)
-            ret = e["return"].cast(pl.Float64)
-            ln = e["length"].cast(pl.Float64)
+            # The Table 3 columns and outcome rates as dynarm.evaluate writes them to
+            # eval/results.json (one definition: population variances, the same over successes).
+            t3 = table3(e.select("success", "collision", "timeout", "return", "length").iter_rows(named=True))
             row.update(
-                success_pct=100.0 * k / n,
-                success_ci_lo=100.0 * lo,
-                success_ci_hi=100.0 * hi,
-                return_mean=ret.mean(),
-                # Population variances (ddof = 0), as dynarm.evaluate writes to eval/results.json,
-                # so the two never disagree; with the paper's 500 trials the choice moves the
-                # value by 0.2 %.
-                return_var=ret.var(ddof=0),
-                steps_mean=ln.mean(),
-                steps_var=ln.var(ddof=0),
-                # The same columns over the successful trials only: the paper's Table 3 fits these
-                # better than statistics over all trials (docs/suite.md).
-                return_success_mean=e.filter(pl.col("success"))["return"].cast(pl.Float64).mean() if k else None,
-                return_success_var=e.filter(pl.col("success"))["return"].cast(pl.Float64).var(ddof=0) if k else None,
-                steps_success_mean=e.filter(pl.col("success"))["length"].cast(pl.Float64).mean() if k else None,
-                steps_success_var=e.filter(pl.col("success"))["length"].cast(pl.Float64).var(ddof=0) if k else None,
-                collision_pct=100.0 * float(e["collision"].sum()) / n,
-                timeout_pct=100.0 * float(e["timeout"].sum()) / n,
+                success_pct=t3["success_pct"],
+                success_ci_lo=t3["success_ci"][0],
+                success_ci_hi=t3["success_ci"][1],
+                collision_pct=t3["collision_pct"],
+                timeout_pct=t3["timeout_pct"],
+                **{f"{col}{part}_{stat}": t3[f"{key}{part}"] for col, stat, key in TABLE3_KEYS
+                   for part in ("", "_success")},
             )
             m = None
             if name in carried:

@@ -10,35 +10,28 @@ label were trained otherwise in another way. The per-run table also gives each r
 protocol: six hex digits of everything it was trained with but its seed, paths and the
 variant's own switches (improved and traditional runs of one setting share it).
 
-Scene by scene (:func:`head_to_head`): trial *i* of a set is the same scenario for a policy and
-for a baseline, so their ``per_trial`` outcomes say in how many scenes both succeed, only the
-policy, only the baseline or neither, and on the scenes both succeed, by how many steps and
-metres the policy's path differs (median). Each run's ``summary.md`` has the table for the run
-(:func:`head_to_head_markdown`); the summary across runs has the mean over seeds of the
-one-sided counts per policy. Results from before ``per_trial`` was recorded are left out
-with a note."""
+Scene by scene (:mod:`dynarm.head_to_head`): the summary across runs has, per policy, the
+mean over seeds of the scenes only the policy / only a baseline succeeds in. Results from
+before ``per_trial`` was recorded are left out with a note."""
 
 from __future__ import annotations
 
 import json
-import statistics
 from collections.abc import Iterable
 from pathlib import Path
 
 import polars as pl
 
+from dynarm.head_to_head import BASELINE_NAMES, H2H_BASELINES, H2H_KEYS, comparable, head_to_head
 from dynarm.rundir import RunDirError, read_config
 
-from .load import find_runs, setting_hash, setting_order, settings_of
+from .runs import find_runs
+from .settings import setting_hash, setting_order, settings_of
 from .tables import SETTING_NOTE, VARIANT_ORDER
 
 ROW_KEYS = ("success_pct", "collision_pct", "timeout_pct", "avg_reward", "avg_steps", "avg_reward_success",
             "avg_steps_success")
-BASELINE_NAMES = {"random": "Random", "ik": "IK alone", "potential_field": "Potential field"}
 ALGO_ORDER = {"sac": 0, "ddpg": 1}
-# The baselines a policy is compared with scene by scene (random never succeeds), named as in a sentence.
-H2H_BASELINES = {"potential_field": "potential field", "ik": "IK alone"}
-H2H_KEYS = ("both", "only_policy", "only_baseline", "neither", "only_policy_t", "only_baseline_t", "d_steps", "d_path")
 
 
 def _run_dirs(roots: list[str]) -> list[Path]:
@@ -67,7 +60,7 @@ def _config(run: Path) -> dict:
 
 def collect(roots: list[str], baselines: dict | None = None) -> pl.DataFrame:
     """One row per (run, set); with ``baselines`` ({set: baseline results}) also the run's
-    :func:`head_to_head` against each of :data:`H2H_BASELINES` (``<baseline>_<key>``, null where
+    :func:`~dynarm.head_to_head.head_to_head` against each of :data:`~dynarm.head_to_head.H2H_BASELINES` (``<baseline>_<key>``, null where
     the run's or the baseline's file has no ``per_trial`` or the scenes differ)."""
     suite_runs = _run_dirs(roots)
     # The setting of each run among every run under roots (as tools.load labels them), so a
@@ -155,7 +148,7 @@ def suite_summary(df: pl.DataFrame, baselines: dict) -> str:
 
 def _h2h_across_runs(df: pl.DataFrame, baselines: dict, sets: list[str], group: list[str], order) -> list[str]:
     """Per policy and set, the mean over seeds of the scenes only it / only the baseline
-    succeeds in: one table per baseline of :data:`H2H_BASELINES`, then what was left out."""
+    succeeds in: one table per baseline of ``H2H_BASELINES``, then what was left out."""
     trials = df["trials"].unique().to_list()
     of = f" of {trials[0]}" if len(trials) == 1 else ""
     lines = ["## Scene by scene", "",
@@ -190,95 +183,6 @@ def _h2h_across_runs(df: pl.DataFrame, baselines: dict, sets: list[str], group: 
         lines += ["", "Left out, not the baselines' scenes (another suite version or number of trials): "
                   + ", ".join(f"{r['run']} on {r['set']}" for r in other.iter_rows(named=True)) + "."]
     return lines
-
-
-# ---------------------------------------------------------------------------- scene by scene
-def comparable(r: dict, baseline_set: dict, base: str) -> str | None:
-    """Why run result ``r`` of one set cannot be compared scene by scene with controller ``base``
-    of that set's baseline results (``{"set": ..., "controllers": ...}``, {} if none); None if it can."""
-    b = baseline_set.get("controllers", {}).get(base)
-    if b is None:
-        return "no baseline results for the set"
-    if "per_trial" not in r:
-        return "no per-trial results in the run's file (evaluated before they were recorded)"
-    if "per_trial" not in b:
-        return "no per-trial results in the baselines' file"
-    if r["set"]["hash"] != baseline_set["set"]["hash"]:
-        return f"other scenes (set hash {r['set']['hash']}, the baselines' {baseline_set['set']['hash']})"
-    if len(r["per_trial"]["outcome"]) != len(b["per_trial"]["outcome"]):
-        return f"{len(r['per_trial']['outcome'])} trials against the baselines' {len(b['per_trial']['outcome'])}"
-    return None
-
-
-def head_to_head(r: dict, baseline_set: dict, base: str) -> dict:
-    """Run result ``r`` against controller ``base`` of ``baseline_set``, scene by scene (check
-    :func:`comparable` first): the scenes both succeed in (``both``), only the policy
-    (``only_policy``), only the baseline (``only_baseline``), neither (``neither``); of the
-    one-sided ones, those the other timed out in rather than collided (``only_policy_t``: the
-    baseline stalled, as a potential field in a local minimum; ``only_baseline_t``); and over
-    the scenes both succeed in, the median of policy − baseline in steps (``d_steps``) and in
-    path length (``d_path``, m), None without such a scene."""
-    return compare_trials(r["per_trial"], baseline_set["controllers"][base]["per_trial"])
-
-
-def compare_trials(policy: dict, baseline: dict) -> dict:
-    """:func:`head_to_head` of two ``per_trial`` objects of the same scenes."""
-    a, b = policy["outcome"], baseline["outcome"]
-    if len(a) != len(b):
-        raise ValueError(f"{len(a)} trials against {len(b)}: not the same scenes")
-    both = [i for i, (x, y) in enumerate(zip(a, b)) if x == y == "s"]
-    only_p = [i for i, (x, y) in enumerate(zip(a, b)) if x == "s" != y]
-    only_b = [i for i, (x, y) in enumerate(zip(a, b)) if y == "s" != x]
-
-    def median_diff(key):
-        return statistics.median(policy[key][i] - baseline[key][i] for i in both) if both else None
-
-    return {"both": len(both), "only_policy": len(only_p), "only_baseline": len(only_b),
-            "neither": len(a) - len(both) - len(only_p) - len(only_b),
-            "only_policy_t": sum(b[i] == "t" for i in only_p), "only_baseline_t": sum(a[i] == "t" for i in only_b),
-            "d_steps": median_diff("steps"), "d_path": median_diff("path_length")}
-
-
-def _diff_words(d: float | None, unit: str, less: str, more: str, digits: int) -> str:
-    """``policy faster by 3 steps`` for d = -3 (policy − baseline); ``same`` when it rounds to 0."""
-    if d is None:
-        return "–"
-    v = round(abs(d), digits)
-    return "same" if v == 0 else f"policy {less if d < 0 else more} by {v:g} {unit}"
-
-
-def _one_sided(n: int, timed_out: int) -> str:
-    return f"{n} ({timed_out} timeout{'s' if timed_out != 1 else ''})" if timed_out else str(n)
-
-
-def head_to_head_markdown(results: dict, baselines: dict) -> str:
-    """One run's results ({set: results}) against the baselines of :data:`H2H_BASELINES`, scene
-    by scene: one table, a row per set and baseline, then a note per comparison left out."""
-    lines = ["Scene by scene (trial i is the same scene for the policy and the baseline): how many scenes both "
-             "succeed in, only the policy, only the baseline, neither; in brackets, of the one-sided ones, those "
-             "where the loser timed out (stalled short of the target, as a potential field in a local minimum) "
-             "rather than collided. Steps and path: median of policy − baseline over the scenes both succeed in.", "",
-             "| Set | Against | Both | Only policy | Only baseline | Neither | Steps (both succeed) "
-             "| Path (both succeed) |", "|---|---|---|---|---|---|---|---|"]
-    rows, notes = 0, []
-    for name, r in results.items():
-        why = {base: comparable(r, baselines.get(name, {}), base) for base in H2H_BASELINES}
-        if len(set(why.values())) == 1 and why[next(iter(why))] is not None:  # one reason for both: one note
-            notes.append(f"- {name}: left out, {why[next(iter(why))]}.")
-            continue
-        for base, label in H2H_BASELINES.items():
-            if why[base] is not None:
-                notes.append(f"- {name} against {label}: left out, {why[base]}.")
-                continue
-            rows += 1
-            h = head_to_head(r, baselines[name], base)
-            lines.append(f"| {name} | {BASELINE_NAMES[base]} | {h['both']} | {_one_sided(h['only_policy'], h['only_policy_t'])} | "
-                         f"{_one_sided(h['only_baseline'], h['only_baseline_t'])} | {h['neither']} | "
-                         f"{_diff_words(h['d_steps'], 'steps', 'faster', 'slower', 1)} | "
-                         f"{_diff_words(h['d_path'], 'm', 'shorter', 'longer', 3)} |")
-    if not rows:
-        lines = lines[:1]
-    return "\n".join(lines + ([""] + notes if notes else [])) + "\n"
 
 
 def _set_order(df: pl.DataFrame, baselines: dict) -> list[str]:

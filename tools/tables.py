@@ -29,7 +29,7 @@ from pathlib import Path
 
 import polars as pl
 
-from .load import setting_order
+from .settings import setting_order
 from .stats import AGG_METRICS, ConvergenceParams, with_setting
 
 # Paper Table 3 (DynArmEnv2, 500 trials):
