@@ -1,10 +1,8 @@
 """The command line every dynarm entry point shares: a parser whose usage errors are one line, and
 a runner that turns bad input into one ``error:`` line and exit status 2.
 
-    def main(argv=None) -> int:
-        return cli.run(lambda: _main(argv), argv, bad_input=(LoadError,))
-
-    def _main(argv):
+    @cli.entry_point(bad_input=(LoadError,))
+    def main(argv: list[str] | None = None) -> int:
         args = cli.OneLineParser(prog="dynarm-x", description=...).parse_args(argv)
         ...
 
@@ -19,6 +17,7 @@ traceback above it.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import traceback
@@ -115,3 +114,18 @@ def run(main: Callable[[], int | None], argv: Sequence[str] | None = None, *,
             print_error(f"{type(e).__name__}: {describe(e)} ({DEBUG_FLAG} shows where)")
         return FAILED
     return OK if status is None else int(status)
+
+
+def entry_point(*, bad_input: tuple[type[BaseException], ...] = (),
+                on_interrupt: Callable[[], int] = interrupted) -> Callable:
+    """A decorator making ``main(argv=None)`` an entry point: called, it :func:`run`\ s the body
+    with these ``bad_input`` and ``on_interrupt`` and returns the exit status."""
+
+    def decorate(body: Callable[[Sequence[str] | None], int | None]) -> Callable[[Sequence[str] | None], int]:
+        @functools.wraps(body)
+        def main(argv: Sequence[str] | None = None) -> int:
+            return run(lambda: body(argv), argv, bad_input=bad_input, on_interrupt=on_interrupt)
+
+        return main
+
+    return decorate

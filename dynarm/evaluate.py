@@ -327,11 +327,8 @@ def suite_markdown(run: str, results: dict, baselines: dict) -> str:
 BASELINES_DIR = Path("results/suite/baselines")  # where --baselines writes and the suite tables read them
 
 
-def main(argv: list[str] | None = None) -> int:
-    return cli.run(lambda: _main(argv), argv)
-
-
-def _main(argv: list[str] | None) -> None:
+@cli.entry_point()
+def main(argv: list[str] | None = None) -> None:
     p = cli.OneLineParser(prog="python -m dynarm.evaluate",
                           description="Evaluate trained dynarm runs on their seeded scenarios or on the suite.")
     p.add_argument("run_dirs", type=Path, nargs="*", help="run directories (datasets/<run> or exported results/runs/<run>)")

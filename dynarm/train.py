@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -23,7 +24,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from dynarm import rundir
+from dynarm import cli, rundir
 from dynarm.config import (
     TASKS_DIR,
     ConfigError,
@@ -259,11 +260,21 @@ def train(c: dict) -> dict:
 
 
 class JobFailed(Exception):
-    """One job of a sweep failed (its error is printed); the sweep runs the others."""
+    """A job of a sweep failed (its error is printed); the sweep runs the others."""
+
+
+class _Escape(BaseException):
+    """Carries a single run's error past Hydra's job runner (which catches Exception, prints the
+    job's overrides and re-raises it) to :func:`main`, which prints it as one line."""
+
+    def __init__(self, error: Exception):
+        super().__init__(error)
+        self.error = error
 
 
 @hydra.main(version_base=None, config_path="conf", config_name="train")
-def main(cfg: DictConfig) -> None:
+def train_job(cfg: DictConfig) -> None:
+    """One job, composed by Hydra: resolve the config, train, evaluate."""
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
@@ -279,12 +290,60 @@ def main(cfg: DictConfig) -> None:
 
             # auto: an evaluation cut short (files, no results.json) is set aside and run again
             evaluate_run(run_dir, progress=c["progress"], force=c["resume"] == "auto")
-    except ConfigError as e:  # (RunDirError is one)
-        print(f"error: {e}", file=sys.stderr)
-        if hc.mode == RunMode.MULTIRUN:  # Hydra records the job as failed and goes on with the others
-            raise JobFailed(str(e)) from None
-        sys.exit(2)
+    except Exception as e:
+        if hc.mode != RunMode.MULTIRUN:
+            raise _Escape(e) from None
+        if isinstance(e, ConfigError):  # (RunDirError is one) Hydra records the job as failed, runs the others
+            cli.print_error(e)
+            raise JobFailed("the sweep had failed jobs (each one's error is above); the others ran") from None
+        raise
+
+
+def hydra_error(e: Exception) -> str:
+    """One line for an error of Hydra's composition: an unknown task, algorithm or reading (with the
+    choices), an unknown key, an override it cannot parse."""
+    from hydra.errors import MissingConfigException
+
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    if isinstance(e, MissingConfigException) and e.options:
+        group = (e.missing_cfg_file or "").rpartition("/")[0]
+        return f"{lines[0]}; the choices of {group or 'it'}: {', '.join(e.options)}"
+    text = ". ".join(ln.rstrip(".") for ln in lines)
+    if e.__cause__ is not None:  # OmegaConf's reason (e.g. "Key 'foo' is not in struct")
+        text += f" ({str(e.__cause__).strip().splitlines()[0]})"
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``dynarm-train`` / ``python -m dynarm.train [key=value ...]``: Hydra's command line
+    (``-m`` sweeps, ``--cfg job``, ...). Every error is one ``error:`` line (:mod:`dynarm.cli`):
+    a bad config or override, Hydra's composition errors (``task=DynArmEnv3``) and a broken run
+    directory exit with status 2; ``--debug`` (taken out before Hydra reads the arguments) or
+    ``DYNARM_DEBUG=1`` shows the traceback."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    return cli.run(lambda: _run_hydra([a for a in args if a != cli.DEBUG_FLAG]), args, bad_input=(JobFailed,))
+
+
+def _run_hydra(args: list[str]) -> None:
+    from hydra.errors import HydraException
+
+    saved_argv, saved_full = sys.argv, os.environ.get("HYDRA_FULL_ERROR")
+    sys.argv = [sys.argv[0], *args]  # hydra.main reads the command line from sys.argv
+    # Hydra raises its errors instead of printing them over several lines with exit status 1.
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        train_job()
+    except _Escape as e:
+        raise e.error from None
+    except HydraException as e:
+        raise ConfigError(hydra_error(e)) from e
+    finally:
+        sys.argv = saved_argv
+        if saved_full is None:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+        else:
+            os.environ["HYDRA_FULL_ERROR"] = saved_full
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

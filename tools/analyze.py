@@ -1,24 +1,24 @@
 """``python -m dynarm.tools.analyze [RUN_DIR_OR_GLOB ...] [--out results]`` — tables and figures.
 
 Default runs: every run directory (one with ``config.yaml`` or ``mcap/``) under ``datasets/``.
-Exported runs (``results/runs``, see tools.export) are read from their CSVs and give the same
+Exported runs (``results/runs``, see dynarm.tools.export) are read from their CSVs and give the same
 tables and figures, without the MCAP: ``python -m dynarm.tools.analyze results/runs``. Their
-path figure can show only the first ``tools.export.PATH_SCENARIOS`` scenarios
+path figure can show only the first ``dynarm.tools.export.PATH_SCENARIOS`` scenarios
 (``--scenario``); an export from before ``eval_trials.csv`` gives its training statistics
 and figures only (a warning). Datasets and exports mix. Writes into ``--out`` (created;
 files of the same name are replaced, nothing else is touched):
 
 * ``table3_paper.md/.csv``: its rows in the paper's own setting (trained on DynArmEnv2);
 * ``table3.md/.csv`` (paper Table 3 layout, paper values beside ours), ``runs.md/.csv``,
-  ``aggregate.md/.csv``, ``improvement.md/.csv`` (see tools.tables);
+  ``aggregate.md/.csv``, ``improvement.md/.csv`` (see dynarm.tools.tables);
 * ``fig7_returns_<task>.png``, ``success_rate_<task>.png``, ``rate_beta_<task>.png``,
-  ``fig9_paths_<task>_scenario<k>.png`` (see tools.figures);
+  ``fig9_paths_<task>_scenario<k>.png`` (see dynarm.tools.figures);
 * ``suite.md/.csv``: every run's evaluation-suite results, per policy over seeds and per
-  run, with the baselines (see tools.suite_table);
+  run, with the baselines (see dynarm.tools.suite_table);
 * ``load_report.txt``: every file or run that could not be read, and every warning.
 
 Runs are pooled only within one training setting (reading and changed options, e.g.
-``paper, between``; ``tools.load.setting_of``), shown as each table's Setting column.
+``paper, between``; ``dynarm.tools.settings.setting_of``), shown as each table's Setting column.
 ``--setting LABEL`` (repeatable) keeps only the runs of that setting, so that a protocol's
 figures are not crowded by every ablation (the Table 3 matrix's settings and command:
 docs/matrix.md).
@@ -63,12 +63,9 @@ def only_settings(ds: Dataset, settings: set[str]) -> Dataset:
                                metrics=rows(ds.metrics), infos={n: ds.infos[n] for n in keep})
 
 
+@cli.entry_point(bad_input=(LoadError,))
 def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)  # only a few forward kinematics; leave the cores to training
-    return cli.run(lambda: _main(argv), argv, bad_input=(LoadError,))
-
-
-def _main(argv: list[str] | None) -> int:
     ap = cli.OneLineParser(prog="python -m dynarm.tools.analyze", description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="*", default=["datasets"],
                     help="run directories, directories holding runs, or globs (default: datasets)")

@@ -14,14 +14,13 @@ checkpoint, with its buffer, is in ``datasets/<run>/checkpoints/latest.pt``.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 import polars as pl
 import torch
 
-from dynarm import rundir
+from dynarm import cli, rundir
 from dynarm.algos import make_algo
 
 
@@ -62,21 +61,21 @@ def probe(run: Path, steps: int, draws: int, seed: int = 0) -> list[dict]:
     return rows
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m dynarm.tools.critic_probe", description=__doc__.split("\n\n")[0])
+    ap = cli.OneLineParser(prog="python -m dynarm.tools.critic_probe", description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", type=Path)
     ap.add_argument("--steps", type=int, default=5000, help="transitions per slice (default 5000)")
     ap.add_argument("--draws", type=int, default=8, help="uniform actions drawn per state (default 8)")
     a = ap.parse_args(argv)
     if a.steps < 1 or a.draws < 2:
-        print("error: --steps must be >= 1 and --draws >= 2", file=sys.stderr)
-        return 2
+        raise cli.BadInput("--steps must be >= 1 and --draws >= 2")
     rows, failed = [], False
     for run in a.runs:
         try:
             rows += probe(run, a.steps, a.draws)
         except rundir.RunDirError as e:
-            print(f"error: {e}", file=sys.stderr)
+            cli.print_error(e)
             failed = True
     if rows:
         with pl.Config(tbl_rows=-1, tbl_cols=-1, float_precision=2, tbl_hide_dataframe_shape=True,

@@ -5,10 +5,10 @@ the schemas. ``--check`` exits 1 if the file on disk differs from what would be 
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
+from dynarm import cli
 from dynarm.recording import (
     EPISODE_FIELDS,
     EPISODE_GAP_NS,
@@ -155,16 +155,17 @@ def render() -> str:
     return "\n".join(parts)
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m dynarm.tools.datadoc", description=__doc__.split("\n\n")[0])
+    ap = cli.OneLineParser(prog="python -m dynarm.tools.datadoc", description=__doc__.split("\n\n")[0])
     ap.add_argument("--check", action="store_true", help="only check that docs/data.md is current")
     ap.add_argument("--out", type=Path, default=DOC)
     args = ap.parse_args(argv)
     text = render()
     if args.check:
         if not args.out.is_file() or args.out.read_text() != text:
-            print(f"error: {args.out} is out of date; run python -m dynarm.tools.datadoc", file=sys.stderr)
-            return 1
+            cli.print_error(f"{args.out} is out of date; run python -m dynarm.tools.datadoc")
+            return cli.FAILED  # a check that failed, not bad input
         return 0
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)

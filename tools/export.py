@@ -10,17 +10,17 @@ Writes ``<out>/<run>/``:
   ``torch.load(weights_only=True)``);
 * ``train_episodes.csv`` and ``train_metrics.csv``: one row per training episode / metrics
   record, from the run's MCAP (floats to 5 decimals);
-* ``eval_trials.csv``: one row per evaluation trial, the trials ``tools.stats.eval_episodes``
+* ``eval_trials.csv``: one row per evaluation trial, the trials ``dynarm.tools.stats.eval_episodes``
   keeps (a scenario recorded twice: the latest file's), with the recording's ``file_index``
   and the trial's ``path_length``, ``jerk_ms`` and ``clearance`` from
-  ``tools.stats.episode_metrics``; floats written exactly, so statistics of an export equal
+  ``dynarm.tools.stats.episode_metrics``; floats written exactly, so statistics of an export equal
   those of its dataset. Header only for a run never evaluated;
 * ``eval_paths.csv``: the steps of the first :data:`PATH_SCENARIOS` of those trials (by
-  scenario id), only the fields the path figure draws (``tools.figures.path_figures``),
+  scenario id), only the fields the path figure draws (``dynarm.tools.figures.path_figures``),
   vectors flattened to ``q_0``.. ``q_5``, ``obstacle_pos_0_0``.. ``obstacle_pos_1_2``;
   floats rounded to :data:`PATH_DECIMALS` decimals (0.1 mm, far below a pixel).
 
-``tools.load`` reads such a directory as it reads a dataset, so ``python -m
+``dynarm.tools.load`` reads such a directory as it reads a dataset, so ``python -m
 dynarm.tools.analyze results/runs`` works without the MCAP. Everything is read before
 anything is written; an existing export of the same run is refused (``--force`` replaces it,
 keeping its ``suite/`` results unless the dataset has its own).
@@ -28,7 +28,6 @@ keeping its ``suite/`` results unless the dataset has its own).
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import sys
 from pathlib import Path
@@ -37,7 +36,7 @@ import polars as pl
 import polars.selectors as cs
 import torch
 
-from dynarm import rundir
+from dynarm import cli, rundir
 from .exported import EXPORT_FILES, TRIAL_METRICS, flatten
 from .load import load
 from .runs import RUN_COLUMNS
@@ -56,7 +55,7 @@ def eval_tables(ds) -> tuple[pl.DataFrame, pl.DataFrame]:
     """(trials, paths) of a loaded run's evaluation split, as eval_trials.csv / eval_paths.csv hold them."""
     ev, _ = eval_episodes(ds.episodes)
     steps = ds.steps.filter(pl.col("split") == "eval")
-    em = episode_metrics(steps, {name: info.dt for name, info in ds.infos.items()})  # as tools.stats.run_stats
+    em = episode_metrics(steps, {name: info.dt for name, info in ds.infos.items()})  # as dynarm.tools.stats.run_stats
     keys = list(EPISODE_KEYS)
     trials = ev.join(em, on=keys, how="left").sort("scenario", "file_index", "env", "episode")
     first = trials.select(keys).head(PATH_SCENARIOS)
@@ -122,8 +121,10 @@ def run_commit(run: Path, given: str | None) -> str:
     return recorded
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description="Copy runs' small results (config, evaluation, curve, policy) for committing.")
+    p = cli.OneLineParser(prog="python -m dynarm.tools.export",
+                          description="Copy runs' small results (config, evaluation, curve, policy) for committing.")
     p.add_argument("runs", type=Path, nargs="+", metavar="run")
     p.add_argument("--out", type=Path, default=Path("results/runs"))
     p.add_argument("--commit", default=None,
@@ -140,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             dest = export_run(run, a.out, run_commit(run, a.commit), force=a.force)
         except rundir.RunDirError as e:
-            print(f"error: {e}", file=sys.stderr)
+            cli.print_error(e)
             failed += 1
             continue
         print(f"exported {run} -> {dest}")

@@ -8,7 +8,7 @@
 * ``fig9_paths_<task>_scenario<k>.png`` — end-effector and obstacle-centre paths of one
   evaluation scenario in the x–y plane, one panel per algorithm × variant (paper Figure 9).
 
-Runs of different training settings (``tools.load.setting_of``) are never pooled: the
+Runs of different training settings (``dynarm.tools.settings.setting_of``) are never pooled: the
 curve figures have one panel per (setting, algorithm), named in its title, with a line per
 variant (colour by variant, legend "Improved (n=3)") and one y scale per quantity across
 panels; the path figure has one row of panels per (setting, algorithm).

@@ -10,11 +10,11 @@ barrier; prints the best candidates. The task configs' ``start.q`` came from thi
 
 from __future__ import annotations
 
-import argparse
+import sys
 
 import torch
 
-from dynarm import arm
+from dynarm import arm, cli
 from dynarm.config import load_task_config
 from dynarm.task import geometry
 
@@ -32,13 +32,14 @@ def obstacle_clearance(frames: torch.Tensor, cfg: dict) -> torch.Tensor:
     return geometry.arm_obstacle_distance(seg, arm.CAPSULE_RADII.to(frames.dtype), centres, o["radius"], o["height"] / 2).flatten(1)
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@cli.entry_point()
+def main(argv: list[str] | None = None) -> None:
+    p = cli.OneLineParser(prog="python -m dynarm.tools.find_start", description=__doc__.splitlines()[0])
     p.add_argument("--tip", type=float, nargs=3, default=[1.10, -0.60, 0.30])
     p.add_argument("--tries", type=int, default=300)
     p.add_argument("--iters", type=int, default=1500)
     p.add_argument("--seed", type=int, default=1)
-    args = p.parse_args()
+    args = p.parse_args(argv)
     cfg = load_task_config("DynArmEnv2")
     torch.set_default_dtype(torch.float64)
     g = torch.Generator().manual_seed(args.seed)
@@ -75,4 +76,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

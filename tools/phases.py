@@ -28,14 +28,16 @@ RUN: a dataset (``datasets/<run>``) or an exported run (``results/runs/<group>/<
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 import numpy as np
 import polars as pl
 
+from dynarm import cli
+
 from .load import load
+from .mcap_file import LoadError
 
 
 def phases(episodes: pl.DataFrame, metrics: pl.DataFrame, starts: list[int], window: int) -> pl.DataFrame:
@@ -118,8 +120,9 @@ def dips(episodes: pl.DataFrame, trail: int, reach: float = 0.9, fall_after: int
     return d
 
 
+@cli.entry_point(bad_input=(LoadError,))
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m dynarm.tools.phases", description=__doc__.split("\n\n")[0])
+    ap = cli.OneLineParser(prog="python -m dynarm.tools.phases", description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", type=Path)
     ap.add_argument("--window", type=int, default=250, help="episodes per row (default 250)")
     ap.add_argument("--at", default=None, help="comma-separated first episodes of the rows (default: every window)")
@@ -131,19 +134,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trail", type=int, default=150, help="--dips: trailing window, episodes (default 150)")
     a = ap.parse_args(argv)
     if a.window < 1 or a.trail < 1:
-        print("error: --window and --trail must be >= 1", file=sys.stderr)
-        return 2
+        raise cli.BadInput("--window and --trail must be >= 1")
     try:
         starts = None if a.at is None else [int(x) for x in a.at.split(",")]
     except ValueError:
-        print(f"error: --at must be comma-separated integers, got {a.at!r}", file=sys.stderr)
-        return 2
+        raise cli.BadInput(f"--at must be comma-separated integers, got {a.at!r}") from None
     tables = ["episodes", "metrics"] + (["steps"] if a.by_scene or a.actions else [])
     ds = load([str(r) for r in a.runs], tables={"train": tables}, progress=False)
     for e in ds.errors:
-        print(f"error: {e}", file=sys.stderr)
+        cli.print_error(e)
     if not ds.infos:
-        return 2
+        return cli.BAD_INPUT
     with pl.Config(tbl_rows=-1, tbl_cols=-1, float_precision=2, tbl_hide_dataframe_shape=True,
                    tbl_hide_column_data_types=True, tbl_formatting="MARKDOWN", fmt_str_lengths=120,
                    tbl_width_chars=250):

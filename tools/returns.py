@@ -11,12 +11,12 @@ env (uniform actions, traditional execution, training resets).
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 
 import torch
 
+from dynarm import cli
 from dynarm.config import apply_overrides, load_task_config
 from dynarm.readings import READINGS, task_overrides
 from dynarm.task import rewards
@@ -81,8 +81,9 @@ def variance_floor(success: float, spread: float) -> float:
     return success * (1 - success) * spread**2
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = cli.OneLineParser(prog="python -m dynarm.tools.returns", description=__doc__.splitlines()[0])
     p.add_argument("--task", default="DynArmEnv1", choices=["DynArmEnv1", "DynArmEnv2"])
     p.add_argument("--reading", default="paper", choices=READINGS, help="the task's reading (dynarm/conf/reading)")
     p.add_argument("--episodes", type=int, default=200, help="random-exploration episodes")

@@ -4,7 +4,7 @@ aggregates across seeds with rliable's methods.
 Runs pool only within one training setting: aggregates are per (task, setting, algorithm,
 variant) (:data:`GROUP`) and the probability of improvement compares improved with
 traditional runs of the same task, setting and algorithm. A run's setting
-(``tools.load.setting_of``) is its reading, then each option it changed from the default
+(``dynarm.tools.settings.setting_of``) is its reading, then each option it changed from the default
 (``task.obstacles.train_placement``, ``task.observation``, ``algo.critic_layer_norm``,
 ``train.updates_per_step``, ``episodes`` against the task's ``train_episodes``), joined with
 ", " — e.g. ``paper``, ``reachable``, ``paper, between, extended obs``, ``paper, ups 0.5``.
@@ -41,7 +41,7 @@ Per-run evaluation columns (:func:`run_stats`): success / collision / timeout ra
 the run's evaluation trials, with a Wilson 95 % score interval on the success rate; average
 reward = mean episode return; reward and step variances are population variances (ddof=0,
 as ``dynarm.evaluate``); average steps over all trials, successful or not. Path length,
-jerk and clearance come from the trials' steps; an exported run (``tools.export``) records
+jerk and clearance come from the trials' steps; an exported run (``dynarm.tools.export``) records
 only a few scenarios' steps, so its trials carry these per-trial values, which are used as
 they are.
 """
@@ -293,7 +293,7 @@ def training_curve(episodes: pl.DataFrame, run: str) -> pl.DataFrame:
 
 def run_stats(ds, params: ConvergenceParams = ConvergenceParams()) -> tuple[pl.DataFrame, list[str]]:
     """One row per run: Table 3 columns and the extra metrics, from the run's
-    evaluation split and training curve. ``ds`` is a tools.load.Dataset."""
+    evaluation split and training curve. ``ds`` is a dynarm.tools.load.Dataset."""
     ev, notes = eval_episodes(ds.episodes)
     dt_by_run = {name: info.dt for name, info in ds.infos.items()}
     # An exported run's trials carry their metrics (its steps cover only a few scenarios);

@@ -3,7 +3,7 @@
 row per run, then per policy (task, training setting, algorithm, variant) over its seeds,
 with the no-training baselines of the same sets beside them.
 
-Runs pool only within one training setting, ``tools.load.setting_of`` as in every other
+Runs pool only within one training setting, ``dynarm.tools.settings.setting_of`` as in every other
 table: the reading, then each option changed from its default (``paper``, ``reachable``,
 ``paper, between, extended obs``, ``paper, ups 0.5``), plus `` #<6 hex>`` where runs of one
 label were trained otherwise in another way. The per-run table also gives each run's
@@ -22,6 +22,7 @@ from pathlib import Path
 
 import polars as pl
 
+from dynarm import cli
 from dynarm.head_to_head import BASELINE_NAMES, H2H_BASELINES, H2H_KEYS, comparable, head_to_head
 from dynarm.rundir import RunDirError, read_config
 
@@ -63,7 +64,7 @@ def collect(roots: list[str], baselines: dict | None = None) -> pl.DataFrame:
     :func:`~dynarm.head_to_head.head_to_head` against each of :data:`~dynarm.head_to_head.H2H_BASELINES` (``<baseline>_<key>``, null where
     the run's or the baseline's file has no ``per_trial`` or the scenes differ)."""
     suite_runs = _run_dirs(roots)
-    # The setting of each run among every run under roots (as tools.load labels them), so a
+    # The setting of each run among every run under roots (as dynarm.tools.load labels them), so a
     # run's setting here is the one it has in the other tables.
     others, _ = find_runs(roots)
     configs = {str(r.resolve()): _config(r) for r in {*suite_runs, *others}}
@@ -96,7 +97,7 @@ def collect(roots: list[str], baselines: dict | None = None) -> pl.DataFrame:
 
 def protocol(c: dict) -> str:
     """Six hex digits of what a run was trained with, its seed, paths and the variant's own
-    switches left out (``tools.load.setting_hash`` with the labelled options in): the same for
+    switches left out (``dynarm.tools.settings.setting_hash`` with the labelled options in): the same for
     improved and traditional runs of one setting. Pooling goes by the setting, not by this."""
     return setting_hash(c, labelled=True)
 
@@ -224,12 +225,12 @@ def baselines_markdown(baselines: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
     from dynarm.evaluate import BASELINES_DIR, load_baselines
 
-    p = argparse.ArgumentParser(description="Print the suite's results across runs (and the baselines).")
+    p = cli.OneLineParser(prog="python -m dynarm.tools.suite_table",
+                          description="Print the suite's results across runs (and the baselines).")
     p.add_argument("runs", nargs="*", default=["results/runs"], help="runs or folders of runs (default: results/runs)")
     p.add_argument("--baselines-dir", type=Path, default=BASELINES_DIR)
     p.add_argument("--baselines-only", action="store_true", help="the baselines' table alone, in more detail")

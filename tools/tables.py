@@ -1,9 +1,10 @@
-"""Result tables (Markdown + CSV) from tools.stats frames.
+"""Result tables (Markdown + CSV) from dynarm.tools.stats frames.
 
 * ``table3_paper``: the rows of ``table3`` in the paper's own setting (trained and
   evaluated on DynArmEnv2), narrow enough to read.
-* ``table3``: laid out like the paper's Table 3 (one row per policy), our value beside the
-  paper's for every column; ours is the mean over seeds, success also with its bootstrap CI,
+* ``table3`` (:func:`table3_beside_paper`): laid out like the paper's Table 3 (one row per
+  policy), our value beside the paper's for every column; ours is the mean over seeds of each
+  run's Table 3 columns (``dynarm.trial_stats.table3``), success also with its bootstrap CI,
   IQM and per-seed values (from ``aggregate``).
 * ``runs``: every statistic of every run.
 * ``aggregate``: across seeds of each task/setting/algo/variant: n, mean, 95 %
@@ -13,7 +14,7 @@
 
 Runs pool only within one training setting, shown in a "Setting" column of every table and
 ordered task, setting (the paper reading at its defaults, ``paper``, first), algorithm,
-variant. The label (``tools.load.setting_of``) is the run's reading, then each option it
+variant. The label (``dynarm.tools.settings.setting_of``) is the run's reading, then each option it
 changed from the default, in this order: ``task.obstacles.train_placement`` (e.g.
 ``between``), ``task.observation`` (``extended obs``), ``algo.critic_layer_norm``
 (``critic LN``), ``algo.twin_critics`` (``no twin critics``), ``train.updates_per_step``
@@ -102,7 +103,7 @@ def policy_label(algo: str | None, variant: str | None) -> str:
 
 
 def _order(df: pl.DataFrame) -> pl.DataFrame:
-    """Sort rows task, setting (plain ``paper`` first, see tools.load.setting_order), algo
+    """Sort rows task, setting (plain ``paper`` first, see dynarm.tools.settings.setting_order), algo
     (SAC first), variant (paper order)."""
     if df.height == 0:
         return df
@@ -122,10 +123,10 @@ def _order(df: pl.DataFrame) -> pl.DataFrame:
     )
 
 
-def table3(per_run: pl.DataFrame, params: ConvergenceParams, agg: pl.DataFrame | None = None) -> pl.DataFrame:
+def table3_beside_paper(per_run: pl.DataFrame, params: ConvergenceParams, agg: pl.DataFrame | None = None) -> pl.DataFrame:
     """Paper-Table-3 layout, ours (mean over seeds) beside the paper's numbers.
 
-    With ``agg`` (:func:`tools.stats.aggregate` of the same runs), success also gets its 95 %
+    With ``agg`` (:func:`dynarm.tools.stats.aggregate` of the same runs), success also gets its 95 %
     bootstrap CI and IQM from there — one computation for both tables; left blank where a
     row's mean is not the aggregate's (its runs were evaluated on several tasks)."""
     metrics = [c for c, _, _ in TABLE3_COLUMNS + TABLE3_SUCCESS_COLUMNS] + ["convergence_episode"]
@@ -223,7 +224,7 @@ def _convergence(r: dict) -> str:
 
 
 def paper_setting(t3: pl.DataFrame) -> pl.DataFrame:
-    """The rows of a :func:`table3` frame in the paper's own setting: trained and evaluated on DynArmEnv2."""
+    """The rows of a :func:`table3_beside_paper` frame in the paper's own setting: trained and evaluated on DynArmEnv2."""
     return t3.filter((pl.col("task") == PAPER_TASK) & (pl.col("eval_task") == PAPER_TASK)) if t3.height else t3
 
 
@@ -458,7 +459,7 @@ def write_tables(per_run: pl.DataFrame, agg: pl.DataFrame, poi: pl.DataFrame, ou
     """Write table3 / runs / aggregate / improvement as .md and .csv; return the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    t3 = table3(per_run, params, agg)
+    t3 = table3_beside_paper(per_run, params, agg)
     written = []
     for name, df, md in [
         ("table3", t3, table3_markdown(t3, params)),

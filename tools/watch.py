@@ -19,7 +19,6 @@ run, unknown set) is one ``error:`` line and exit status 2.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -28,26 +27,11 @@ from pathlib import Path
 import rerun as rr
 import torch
 
-from dynarm import rundir
+from dynarm import cli, rundir
 from dynarm.config import ConfigError
 from .replay import Scene, blueprint
 
 APP_ID = "dynarm_watch"
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse whose usage errors are one ``error:`` line and exit status 2."""
-
-    def error(self, message: str):
-        print(f"error: {message} (see --help)", file=sys.stderr)
-        raise SystemExit(2)
-
-
-class NoRecorder:
-    """Episodes write finished episodes to a recorder; watching records nothing."""
-
-    def write_episode(self, steps, summary) -> None:
-        pass
 
 
 def load(source: Path, device: torch.device):
@@ -72,6 +56,7 @@ def watch(source: Path, rec: rr.RecordingStream, *, set_name: str | None = None,
           pace: bool = False, progress: bool = True) -> list[dict]:
     """Roll the policy out on ``trials`` scenarios, logging every step to ``rec``; returns the
     episode summaries."""
+    from dynarm.recording import NullRecorder
     from dynarm.rollout import Episodes
     from dynarm.task import make_env
     from dynarm.task.suite import get_set
@@ -89,7 +74,7 @@ def watch(source: Path, rec: rr.RecordingStream, *, set_name: str | None = None,
         env.set_rate(1.0)
         scene = Scene(rec, task)
         label = set_name or "own scenarios"
-        episodes = Episodes(env, NoRecorder(), scenarios=range(trials))
+        episodes = Episodes(env, NullRecorder(), scenarios=range(trials))  # watching records nothing
         obs = episodes.start()
         summaries, started, t_wall = [], False, time.perf_counter()
         while episodes.any_running:
@@ -121,9 +106,10 @@ def watch(source: Path, rec: rr.RecordingStream, *, set_name: str | None = None,
     return summaries
 
 
+@cli.entry_point(on_interrupt=lambda: cli.OK)  # Ctrl-C is how a served viewer is ended: not an error
 def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
-    ap = OneLineParser(prog="dynarm-watch", description=__doc__.split("\n\n")[0])
+    ap = cli.OneLineParser(prog="dynarm-watch", description=__doc__.split("\n\n")[0])
     ap.add_argument("source", type=Path, help="run directory, or a policy.pt with the run's config.yaml beside it")
     ap.add_argument("--set", dest="set_name", default=None,
                     help="scenario set of the suite (paper, crossing, fast, scattered, wide); default: the run's own")
@@ -135,14 +121,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=9090, help="web viewer port for --serve (default 9090)")
     ap.add_argument("--fast", action="store_true", help="with a viewer: do not pace the steps to simulated time")
     ap.add_argument("-q", "--quiet", action="store_true", help="no per-trial lines")
-    try:
-        args = ap.parse_args(argv)
-    except SystemExit as e:  # usage error (status 2) or --help (0)
-        return int(e.code or 0)
+    args = ap.parse_args(argv)
     src = args.source
     if not src.exists():
-        print(f"error: {src}: no such run directory or policy file", file=sys.stderr)
-        return 2
+        raise cli.BadInput(f"{src}: no such run directory or policy file")
     rec = rr.RecordingStream(APP_ID)
     tmp = None
     try:
@@ -168,16 +150,6 @@ def main(argv: list[str] | None = None) -> int:
             print("all trials shown; the viewer stays up until Ctrl-C", flush=True)
             while True:
                 time.sleep(3600)
-    except KeyboardInterrupt:
-        return 0
-    except ConfigError as e:  # RunDirError too: a broken run or an unknown set
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except Exception as e:  # one line, not a traceback
-        if os.environ.get("DYNARM_DEBUG"):
-            raise
-        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
-        return 1
     finally:
         if tmp is not None and tmp.exists():
             tmp.unlink()
