@@ -23,7 +23,9 @@ from synthetic import EpisodeSpec, write_run
 from dynarm.recording import RunRecorder
 from dynarm.tools import analyze, export
 from dynarm.tools.figures import path_figures
-from dynarm.tools.load import RUN_COLUMNS, find_runs, load, scene_config
+from dynarm.scene_msgs import scene_task_config
+from dynarm.tools.load import load
+from dynarm.tools.runs import RUN_COLUMNS, find_runs
 from dynarm.tools.stats import run_stats
 
 torch.set_num_threads(1)
@@ -155,7 +157,7 @@ def test_path_figure_from_an_export(runs, tmp_path):
     assert fa.select(key).equals(fb.select(key))
     for c in ("q", "ee_pos", "obstacle_pos", "target_pos"):
         np.testing.assert_allclose(fb[c].to_numpy(), fa[c].to_numpy(), rtol=0, atol=PATH_TOL, err_msg=c)
-    radius = {n: scene_config(i, "eval")["obstacles"]["radius"] for n, i in b.infos.items()}
+    radius = {n: scene_task_config(i.config, "eval")["obstacles"]["radius"] for n, i in b.infos.items()}
     ev = b.episodes.filter(pl.col("split") == "eval")
     written = path_figures(b.steps.filter(pl.col("split") == "eval"), ev, tmp_path, None, radius)
     assert [p.name for p in written] == ["fig9_paths_DynArmEnv2_scenario0.png"]

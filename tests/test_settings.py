@@ -1,4 +1,4 @@
-"""A run's training setting (tools.load.setting_of): its label, the hash that keeps runs of one
+"""A run's training setting (dynarm.tools.settings.setting_of): its label, the hash that keeps runs of one
 label but another training apart, and that statistics, tables and figures never pool runs of
 different settings. Synthetic runs are written through the real recorder (tests/synthetic.py);
 full configs are those of committed runs (results/runs)."""
@@ -20,7 +20,9 @@ from synthetic import EpisodeSpec, learning_curve, set_keys, write_run
 
 from dynarm import rundir
 from dynarm.tools import analyze, figures
-from dynarm.tools.load import RUN_COLUMNS, load, setting_hash, setting_of, setting_order, settings_of
+from dynarm.tools.load import load
+from dynarm.tools.runs import RUN_COLUMNS
+from dynarm.tools.settings import setting_hash, setting_of, setting_order, settings_of
 from dynarm.tools.stats import aggregate, improvement, run_stats
 
 torch.set_num_threads(1)
@@ -216,7 +218,7 @@ def test_analyze_one_setting(two_settings, tmp_path, capsys):
     assert t3.select("setting", "variant").rows() == [("reachable", "traditional"), ("reachable", "improved")]
     assert set(pl.read_csv(out / "runs.csv")["setting"].to_list()) == {"reachable"}
     capsys.readouterr()
-    assert analyze.main([str(two_settings), "--setting", "varied", "--out", str(tmp_path / "x"), "-q"]) == 1
+    assert analyze.main([str(two_settings), "--setting", "varied", "--out", str(tmp_path / "x"), "-q"]) == 2
     err = capsys.readouterr().err.strip()
     assert err == "error: no run has the setting 'varied'; the settings here: paper; reachable"
     assert not (tmp_path / "x").exists()
@@ -298,8 +300,8 @@ def test_suite_table_pools_by_setting(default, tmp_path):
 
     import yaml
 
-    from dynarm.evaluate import table3
     from dynarm.tools.suite_table import collect, suite_summary
+    from dynarm.trial_stats import table3
 
     def ep(ok):
         return {"return": 10.0 if ok else -15.0, "length": 30 if ok else 4, "success": ok, "collision": not ok,

@@ -230,8 +230,7 @@ def test_old_run_configs_read_with_the_keys_they_lacked():
 
 
 def test_table3_both_ways_and_wilson_intervals():
-    from dynarm.evaluate import table3
-    from dynarm.tools.stats import wilson_interval
+    from dynarm.trial_stats import table3, wilson_interval
 
     def ep(ret, length, outcome):
         return {"return": ret, "length": length, "success": outcome == "s", "collision": outcome == "c",
@@ -252,8 +251,8 @@ def test_suite_table_across_runs(tmp_path):
 
     import yaml
 
-    from dynarm.evaluate import table3
     from dynarm.tools.suite_table import collect, suite_summary
+    from dynarm.trial_stats import table3
 
     def ep(ok):
         return {"return": 10.0 if ok else -15.0, "length": 30 if ok else 4, "success": ok, "collision": not ok,
@@ -386,7 +385,7 @@ def test_per_trial_results_of_the_suite_agree_with_the_aggregates_and_meet_scene
     import statistics
 
     from dynarm.evaluate import evaluate_baselines, evaluate_run
-    from dynarm.tools.suite_table import compare_trials
+    from dynarm.head_to_head import compare_trials
 
     run = tmp_path / "DynArmEnv1-sac-traditional-s0"
     shutil.copytree("results/runs/issue9/DynArmEnv1-sac-traditional-s0", run, ignore=shutil.ignore_patterns("suite"))
@@ -436,7 +435,7 @@ FIELD = _trials("scsstc" + "s", [34, 9, 40, 45, 100, 8, 40], [1.1, 0.3, 1.0, 1.3
 
 
 def test_head_to_head_counts_a_hand_made_pair_and_sum_to_the_trials():
-    from dynarm.tools.suite_table import compare_trials
+    from dynarm.head_to_head import compare_trials
 
     h = compare_trials(POLICY, FIELD)
     assert {k: h[k] for k in ("both", "only_policy", "only_baseline", "neither", "only_policy_t", "only_baseline_t")} == {
@@ -457,8 +456,10 @@ def test_head_to_head_tables_per_run_and_across_runs_and_old_files_give_a_note(t
 
     import yaml
 
-    from dynarm.evaluate import suite_markdown, table3
-    from dynarm.tools.suite_table import collect, head_to_head_markdown, suite_summary
+    from dynarm.evaluate import suite_markdown
+    from dynarm.head_to_head import head_to_head_markdown
+    from dynarm.tools.suite_table import collect, suite_summary
+    from dynarm.trial_stats import table3
 
     def ep(o):
         return {"return": 1.0, "length": 30, "success": o == "s", "collision": o == "c", "timeout": o == "t"}

@@ -1,4 +1,4 @@
-"""Tests for the analysis tools (tools.load, tools.stats, tools.tables, tools.figures,
+"""Tests for the analysis tools (dynarm.tools.load and its parts, stats, tables, figures,
 tools.analyze, tools.datadoc) on small synthetic runs written through the real
 ``dynarm.recording.RunRecorder``. Expected values are worked out by hand in the comments.
 """
@@ -21,7 +21,9 @@ from synthetic import EpisodeSpec, write_run
 
 from dynarm.recording import EPISODE_FIELDS, METRICS_FIELDS, STEP_FIELDS
 from dynarm.tools import analyze, datadoc
-from dynarm.tools.load import find_runs, load, read_mcap_file
+from dynarm.tools.load import load
+from dynarm.tools.mcap_file import read_mcap_file
+from dynarm.tools.runs import find_runs
 from dynarm.tools.stats import (
     ConvergenceParams,
     aggregate,
@@ -32,8 +34,8 @@ from dynarm.tools.stats import (
     run_stats,
     smooth,
     stratified_bootstrap_ci,
-    wilson_interval,
 )
+from dynarm.trial_stats import wilson_interval
 
 torch.set_num_threads(1)
 
@@ -278,7 +280,8 @@ def test_aggregate_and_improvement_hand_computed():
 
 
 def test_table3_success_ci_iqm_and_seeds_are_the_aggregates():
-    from dynarm.tools.tables import TABLE3_COLUMNS, TABLE3_SUCCESS_COLUMNS, table3, table3_markdown, table3_paper_markdown
+    from dynarm.tools.tables import TABLE3_COLUMNS, TABLE3_SUCCESS_COLUMNS, table3_markdown, table3_paper_markdown
+    from dynarm.tools.tables import table3_beside_paper as table3
 
     n = 5
     per_run = pl.DataFrame({
@@ -336,10 +339,33 @@ def test_analyze_writes_tables_and_figures(runs, tmp_path, capsys):
         assert img[..., :3].std() > 0.01  # not a blank canvas
 
 
+def test_scene_task_config_of_each_split_and_its_fallbacks():
+    """The task config a split was recorded in: training the run's own task; evaluation the file's
+    eval_task_config, else the run's eval.task_config, else (a run from before it) the evaluation
+    task's YAML as it is now, else the run's own task."""
+    from dynarm.config import load_task_config
+    from dynarm.scene_msgs import scene_task_config
+
+    env1, env2 = load_task_config("DynArmEnv1"), load_task_config("DynArmEnv2")
+    recorded = {**env2, "obstacles": {**env2["obstacles"], "radius": 0.5}}  # unlike any YAML
+    in_file = {**env2, "obstacles": {**env2["obstacles"], "radius": 0.25}}
+    run = {"task": env1, "eval": {"task": "DynArmEnv2", "task_config": recorded}}
+    assert scene_task_config(run, "train") is env1
+    assert scene_task_config(run, "eval") is recorded
+    assert scene_task_config({**run, "eval_task_config": in_file}, "eval") is in_file  # an eval file's own
+    assert scene_task_config({**run, "eval_task_config": in_file}, "train") is env1
+    old = {"task": env1, "eval": {"task": "DynArmEnv2"}}  # before eval.task_config was recorded
+    assert scene_task_config(old, "eval") == env2 and scene_task_config(old, "train") is env1
+    assert scene_task_config({"task": env1, "eval": {"task": "DynArmEnv1"}}, "eval") is env1  # its own task
+    assert scene_task_config({"task": env1, "eval": {"task": "DynArmEnv9"}}, "eval") is env1  # no such task now
+    assert scene_task_config({"task": env1}, "eval") is env1
+    assert scene_task_config({}, "eval") == {} == scene_task_config({"task": "DynArmEnv1"}, "train")
+
+
 def test_analyze_no_runs_one_line_error(tmp_path, capsys):
     rc = analyze.main([str(tmp_path / "empty"), "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 1 and len(err) == 1 and err[0].startswith("error:")
+    assert rc == 2 and len(err) == 1 and err[0].startswith("error:")  # bad input
 
 
 def test_analyze_goes_on_past_bad_files(tmp_path, capsys):
