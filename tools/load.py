@@ -19,7 +19,8 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from typing import TypeVar
 
 import polars as pl
 from tqdm import tqdm
@@ -32,6 +33,8 @@ from .exported import EXPORT_FILES, EXPORT_REQUIRED, first_line, read_export_csv
 from .mcap_file import TABLES, LoadError, TruncatedMCAPWarning, polars_schema, read_mcap_file, tables_for
 from .runs import RUN_COLUMNS, RunInfo, find_runs, read_run_info
 from .settings import settings_of
+
+T = TypeVar("T")
 
 
 @dataclass
@@ -104,14 +107,10 @@ def load(
         want = [t for t in per_split[split] if t in tables_for(split)]
         if not want:
             continue
-        try:
-            fd, w = read_mcap_file(f, want, use_cache=use_cache)
-        except LoadError as e:
-            errors.append(str(e))
+        got = _read_noting(errors, f, lambda: read_mcap_file(f, want, use_cache=use_cache))
+        if got is None:
             continue
-        except Exception as e:  # unexpected: still name the file, still go on
-            errors.append(f"{f}: {type(e).__name__}: {e}")
-            continue
+        fd, w = got
         warns.extend(w)
         if fd.truncated:
             warnings.warn(fd.note, TruncatedMCAPWarning, stacklevel=2)
@@ -130,6 +129,18 @@ def load(
                 "seed": pl.Int64}
     )
     return Dataset(runs, frames["steps"], frames["episodes"], frames["metrics"], infos, errors, warns)
+
+
+def _read_noting(errors: list[str], path: Path, read: Callable[[], T]) -> T | None:
+    """``read()``, or None with its error added to ``errors``: a LoadError's own line, anything
+    else (unexpected) named by the file, so that the other files still load."""
+    try:
+        return read()
+    except LoadError as e:
+        errors.append(str(e))
+    except Exception as e:
+        errors.append(f"{path}: {type(e).__name__}: {first_line(e)}")
+    return None
 
 
 def load_run(path: str | Path, **kw) -> Dataset:
@@ -154,13 +165,8 @@ def _read_export(info: RunInfo, per_split: dict[str, list[str]]) -> tuple[list[t
                 elif split == "train" or trials.is_file():  # (no trials: warned above)
                     warns.append(f"{path}: missing; python -m dynarm.tools.export <dataset run> --force re-creates it")
                 continue
-            try:
-                df = read_export_csv(path, table, EXPORT_REQUIRED[split, table])
-            except LoadError as e:
-                errors.append(str(e))
-                continue
-            except Exception as e:  # unexpected: still name the file, still go on
-                errors.append(f"{path}: {type(e).__name__}: {first_line(e)}")
+            df = _read_noting(errors, path, lambda: read_export_csv(path, table, EXPORT_REQUIRED[split, table]))
+            if df is None:
                 continue
             # The evaluation CSVs keep the recording's file index ("latest file wins" stays
             # readable); training rows have none (-1).

@@ -39,8 +39,9 @@ Per-episode definitions (used by :func:`episode_metrics`):
 
 Per-run evaluation columns (:func:`run_stats`): success / collision / timeout rates (%) over
 the run's evaluation trials, with a Wilson 95 % score interval on the success rate; average
-reward = mean episode return; reward and step variances are population variances (ddof=0,
-as ``dynarm.evaluate``); average steps over all trials, successful or not. Path length,
+reward = mean episode return; reward and step variances are population variances (ddof=0);
+average steps over all trials, successful or not — ``dynarm.trial_stats.table3``, the function
+``dynarm.evaluate`` writes ``eval/results.json`` with, so the two agree to the bit. Path length,
 jerk and clearance come from the trials' steps; an exported run (``dynarm.tools.export``) records
 only a few scenarios' steps, so its trials carry these per-trial values, which are used as
 they are.
