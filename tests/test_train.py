@@ -154,8 +154,8 @@ def test_existing_run_is_refused_and_untouched(smoke, tmp_path):
 def test_bad_overrides_fail_before_anything_is_written(tmp_path, override, match):
     out = tmp_path / "out"
     p = train(out, "episodes=2", override, check=False)
-    assert p.returncode != 0
-    assert match in p.stderr
+    assert p.returncode == 2  # bad input, Hydra's composition errors too
+    assert match in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert "Traceback" not in p.stderr
     assert not out.exists() or not any(out.iterdir())
 
