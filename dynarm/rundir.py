@@ -32,19 +32,20 @@ import yaml
 
 from dynarm.config import (
     ConfigError,
-    apply_overrides,
-    available_tasks,
-    fill_later_keys,
+    check_setting,
+    check_task,
+    execution_switches,
     load_task_config,
+    migrate,
 )
-from dynarm.readings import READINGS
-from dynarm.variants import EXECUTION_SWITCHES, VARIANTS
+from dynarm.config import check_settings as _check_schema
 
 CHECKPOINT_FORMAT = 1
 CHECKPOINT_KEYS = ("agent", "buffer", "gen", "env_rng", "episodes_done", "global_step", "updates", "update_credit",
                    "wall_time", "file_index")
-# Keys that may differ between an interrupted run and its resumption.
-RESUME_FREE = ("resume", "progress", "torch_threads", "run_dir", "out_dir")
+# Keys that may differ between an interrupted run and its resumption (config_version: how the
+# file is laid out, not what the run is).
+RESUME_FREE = ("resume", "progress", "torch_threads", "run_dir", "out_dir", "config_version")
 
 
 class RunDirError(ConfigError):
@@ -57,49 +58,6 @@ def one_line(e: BaseException) -> str:
 
 
 # ---------------------------------------------------------------------------- the run config
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-# Run settings added after runs were first recorded, with the value those older runs had.
-LATER_SETTINGS = {"reading": "paper", "compile": False, "record": True}
-# algorithm key -> (the value older runs had, the algorithms that have the key)
-LATER_ALGO_KEYS = {"critic_layer_norm": (False, ("sac", "ddpg")), "twin_critics": (False, ("ddpg",))}
-# (A run is resumed on the commit it started on: a checkpoint's config identity is that of
-# its config.yaml as written, which a later key changes.)
-
-# key -> (test, what it must be); checked in this order.
-SETTINGS = {
-    "variant": (lambda v: v in VARIANTS, "one of " + ", ".join(VARIANTS)),
-    "reading": (lambda v: v in READINGS, "one of " + ", ".join(READINGS)),
-    "seed": (lambda v: _is_int(v) and v >= 0, "an integer >= 0"),
-    "episodes": (lambda v: _is_int(v) and v > 0, "an integer > 0"),
-    "num_envs": (lambda v: _is_int(v) and v > 0, "an integer > 0"),
-    "sim_backend": (lambda v: v in ("physx_cpu", "physx_cuda"), "physx_cpu or physx_cuda"),
-    "device": (lambda v: v in ("auto", "cpu", "cuda"), "auto, cpu or cuda"),
-    "torch_threads": (lambda v: _is_int(v) and v > 0, "an integer > 0"),
-    "resume": (lambda v: isinstance(v, bool) or v == "auto", "true, false or auto"),
-    "progress": (lambda v: isinstance(v, bool), "true or false"),
-    "compile": (lambda v: isinstance(v, bool), "true or false"),
-    "record": (lambda v: isinstance(v, bool), "true or false"),
-    "out_dir": (lambda v: isinstance(v, str), "a path"),
-    "run_dir": (lambda v: v is None or isinstance(v, str), "a path or null"),
-    "train.buffer_size": (lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
-    "train.learning_starts": (lambda v: _is_int(v) and v >= 0, "an integer >= 0"),
-    "train.updates_per_step": (lambda v: _is_number(v) and 0 <= v <= 64, "a number in [0, 64]"),
-    "train.checkpoint_every": (lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
-    "train.metrics_every": (lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
-    "eval.trials": (lambda v: _is_int(v) and v >= 0, "an integer >= 0"),
-    "eval.task": (lambda v: v in available_tasks(), "one of " + ", ".join(available_tasks())),
-    "eval.rate": (lambda v: _is_number(v) and 0 <= v <= 1, "a number in [0, 1]"),
-    "eval.at_end": (lambda v: isinstance(v, bool), "true or false"),
-}
-
-
 def _get(c: dict, dotted: str):
     node = c
     for part in dotted.split("."):
@@ -110,42 +68,20 @@ def _get(c: dict, dotted: str):
 
 
 def check_settings(c: dict) -> None:
-    """The run's own settings (everything but ``task`` and ``algo``); ConfigError if one is bad."""
-    for key, (ok, what) in SETTINGS.items():
-        v = _get(c, key)
-        if not ok(v):
-            raise ConfigError(f"{key}={v!r} must be {what}")
-    if c["sim_backend"] == "physx_cpu" and c["num_envs"] != 1:
-        raise ConfigError("physx_cpu runs one env per process: use num_envs=1, or sim_backend=physx_cuda")
+    """The run's own settings (everything but ``task`` and ``algo``: dynarm.config.RunSettings),
+    and that this machine has the CUDA device they ask for; ConfigError if one is bad."""
+    _check_schema(c)
     if c["sim_backend"] == "physx_cuda" and not torch.cuda.is_available():
         raise ConfigError("sim_backend=physx_cuda needs a CUDA device, and torch sees none")
     if c["device"] == "cuda" and not torch.cuda.is_available():
         raise ConfigError("device=cuda but torch sees no CUDA device")
 
 
-def _flat_keys(d: dict, prefix: str = "") -> set[str]:
-    out = set()
-    for k, v in d.items():
-        out |= _flat_keys(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}"}
-    return out
-
-
-def check_task_config(task: dict, where: str) -> None:
-    """A task config as saved in a run: every key of its YAML defaults, each of the right
-    type, shape and range, and no other key."""
-    if not isinstance(task, dict) or not isinstance(task.get("name"), str):
-        raise ConfigError(f"{where} must be a task config (a mapping with a name)")
-    checked = apply_overrides(load_task_config(task["name"]), {k: v for k, v in task.items() if k != "name"})
-    missing = sorted(_flat_keys(checked) - _flat_keys(task))
-    if missing:
-        raise ConfigError(f"{where} lacks {', '.join(missing[:4])}")
-
-
 def eval_task_config(c: dict) -> dict:
     """The evaluation scenario definition: eval.task's config with the run's execution switches
     and its reward (an evaluation reports the return the run was trained to earn)."""
     task = load_task_config(c["eval"]["task"])
-    for k in (*EXECUTION_SWITCHES, "reward"):
+    for k in (*execution_switches(), "reward"):
         task[k] = copy.deepcopy(c["task"][k])
     return task
 
@@ -155,8 +91,8 @@ def check_config(c: dict) -> None:
     from dynarm.algos import algo_config
 
     check_settings(c)
-    check_task_config(c["task"], "task")
-    check_task_config(_get(c, "eval.task_config"), "eval.task_config")
+    check_task(c["task"], "task")
+    check_task(_get(c, "eval.task_config"), "eval.task_config")
     if c["eval"]["task_config"]["name"] != c["eval"]["task"]:
         raise ConfigError(f"eval.task_config is not the config of eval.task {c['eval']['task']}")
     algo = _get(c, "algo")
@@ -186,19 +122,14 @@ def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
 
 
 # What names a run (the analysis tools need no more).
-IDENTITY = {
-    "task.name": (lambda v: isinstance(v, str), "a task name"),
-    "algo.name": (lambda v: isinstance(v, str), "an algorithm name"),
-    "variant": SETTINGS["variant"],
-    "seed": SETTINGS["seed"],
-}
+IDENTITY = ("task.name", "algo.name", "variant", "seed")
 
 
 def read_config(run_dir: Path, *, filled: bool = True) -> dict:
     """``config.yaml`` as a mapping that names a dynarm run (the IDENTITY keys); RunDirError
-    otherwise. ``filled``: with the keys added since older runs were recorded set to what those
-    runs did (:func:`fill_later_settings`); ``False``: as the trainer wrote it, whose
-    :func:`config_identity` its checkpoints carry."""
+    otherwise. ``filled``: as this dynarm writes a run config (dynarm.config.migrate: the keys
+    added since an older run was recorded set to what that run did); ``False``: as the trainer
+    wrote it, whose :func:`config_identity` its checkpoints carry."""
     path = Path(run_dir) / "config.yaml"
     if not Path(run_dir).is_dir():
         raise RunDirError(f"{run_dir}: no such run directory")
@@ -212,31 +143,21 @@ def read_config(run_dir: Path, *, filled: bool = True) -> dict:
         raise RunDirError(f"{path}: not a mapping (a run config is key: value pairs)")
     if not any(k in c for k in ("task", "algo", "variant", "seed")):
         raise RunDirError(f"{path}: not a dynarm run config (no task, algo, variant or seed)")
-    for key, (ok, what) in IDENTITY.items():
-        try:
+    try:
+        for key in IDENTITY:
             v = _get(c, key)
-        except ConfigError as e:
-            raise RunDirError(f"{path}: {e}") from None
-        if not ok(v):
-            raise RunDirError(f"{path}: {key}={v!r} must be {what}")
-    return fill_later_settings(c) if filled else c
+            if key.endswith(".name"):
+                if not isinstance(v, str):
+                    raise ConfigError(f"{key}={v!r} must be a name")
+            else:
+                check_setting(key, v)
+        return migrate(c) if filled else c
+    except ConfigError as e:
+        raise RunDirError(f"{path}: {e}") from None
 
 
-def fill_later_settings(c: dict) -> dict:
-    """``c`` (a run config) with the settings and task and algorithm keys added after older
-    runs were recorded set, in place, to what those runs did: the paper reading, the eager
-    step math (torch.compile came later), recording on, and so on."""
-    for key, value in LATER_SETTINGS.items():
-        c.setdefault(key, value)
-    ev = c.get("eval")
-    for task in (c.get("task"), ev.get("task_config") if isinstance(ev, dict) else None):
-        if isinstance(task, dict):
-            fill_later_keys(task)
-    if isinstance(c.get("algo"), dict):
-        for key, (value, algos) in LATER_ALGO_KEYS.items():
-            if c["algo"].get("name") in algos:
-                c["algo"].setdefault(key, value)
-    return c
+# The name tools/load.py imports for migrate (it goes when load.py calls dynarm.config.migrate).
+fill_later_settings = migrate
 
 
 def load_config(run_dir: Path) -> dict:

@@ -20,24 +20,15 @@ from pathlib import Path
 
 import hydra
 import torch
-from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from dynarm import rundir
-from dynarm.config import (
-    TASKS_DIR,
-    ConfigError,
-    apply_overrides,
-    available_tasks,
-    load_task_config,
-)
+from dynarm import config, rundir
+from dynarm.config import ConfigError
 from dynarm.records import ALGO_METRICS
 from dynarm.variants import switches
 
-# The task configs live in tasks/ (the single source); register them as Hydra's `task` group.
-_cs = ConfigStore.instance()
-for _name in available_tasks():
-    _cs.store(group="task", name=_name, node=OmegaConf.load(TASKS_DIR / f"{_name}.yaml"))
+# The run settings' defaults and the tasks (tasks/ over the schema's base task) as Hydra configs.
+config.register()
 
 
 def resolve_config(cfg: DictConfig, overrides_name: str = "") -> dict:
@@ -46,24 +37,23 @@ def resolve_config(cfg: DictConfig, overrides_name: str = "") -> dict:
     ``overrides_name``: the command line's other overrides (Hydra's ``override_dirname``); a
     hash of it ends the run directory's name, so runs differing in any of them never share one.
     """
-    from dynarm.algos import algo_config
-
     try:
         c = OmegaConf.to_container(cfg, resolve=True)
     except Exception as e:  # interpolation errors and the like
         raise ConfigError(f"bad config: {e}") from None
     c.pop("hydra", None)
+    c = {"config_version": config.CONFIG_VERSION, **c}  # the layout this dynarm writes (config.migrate)
     rundir.check_settings(c)
     if c["device"] == "auto":
         c["device"] = "cuda" if c["sim_backend"] == "physx_cuda" else "cpu"
-    # Task: checked against its YAML defaults (types, shapes, ranges); the variant sets the switches.
+    # Task: checked against the schema (types, shapes, ranges); the variant sets the switches.
     task = c["task"]
-    task = apply_overrides(load_task_config(task["name"]), {k: v for k, v in task.items() if k != "name"})
+    task = config.apply_overrides(config.load_task_config(task["name"]), {k: v for k, v in task.items() if k != "name"})
     task.update(switches(c["variant"]))
     c["task"] = task
     # The evaluation's scenario definition is fixed now, so a later edit of tasks/ cannot change it.
     c["eval"]["task_config"] = rundir.eval_task_config(c)
-    algo_config(c["algo"]["name"], {k: v for k, v in c["algo"].items() if k != "name"})
+    config.algo_hyperparameters(c["algo"]["name"], {k: v for k, v in c["algo"].items() if k != "name"})
     if c["run_dir"] is None:
         reading = "" if c["reading"] == "paper" else f"-{c['reading']}"
         name = f"{task['name']}{reading}-{c['algo']['name']}-{c['variant']}-s{c['seed']}"

@@ -2,32 +2,32 @@
 
 `make_algo(name, obs_dim, act_dim, cfg, device, seed)` builds one from a plain dict of
 hyper-parameters (e.g. a Hydra node converted with OmegaConf.to_container); `algo_config`
-checks such a dict without building anything. Missing keys take the defaults documented in
-`sac.py` / `ddpg.py`; unknown keys are an error, so a typo in a config cannot silently fall
-back to a default.
+checks such a dict without building anything, against the schema in `dynarm.config`
+(`SACConfig`, `DDPGConfig`). Missing keys take the schema's defaults (what each does: `sac.py`, `ddpg.py`);
+unknown keys are an error, so a typo in a config cannot silently fall back to a default.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 
-from dynarm.config import ConfigError
+from dynarm.config import ALGO_CONFIGS, DDPGConfig, SACConfig
 
-from .base import make_config
 from .buffer import ReplayBuffer
-from .ddpg import DDPG, DDPGConfig
-from .sac import SAC, SACConfig
+from .ddpg import DDPG
+from .sac import SAC
 
-ALGOS = {"sac": (SAC, SACConfig), "ddpg": (DDPG, DDPGConfig)}
+ALGOS = {"sac": (SAC, ALGO_CONFIGS["sac"]), "ddpg": (DDPG, ALGO_CONFIGS["ddpg"])}
 
 __all__ = ["ALGOS", "DDPG", "DDPGConfig", "ReplayBuffer", "SAC", "SACConfig", "algo_config", "make_algo"]
 
 
 def algo_config(name: str, hp: Mapping | None) -> SACConfig | DDPGConfig:
-    """The checked hyper-parameters of algorithm ``name``; a one-line ConfigError (a ValueError) if bad."""
-    if name not in ALGOS:
-        raise ConfigError(f"unknown algo {name!r}; available: {', '.join(ALGOS)}")
-    return make_config(name, ALGOS[name][1], dict(hp or {}))
+    """The checked hyper-parameters of algorithm ``name`` (its dynarm.config schema); a
+    one-line ConfigError (a ValueError) if bad."""
+    from dynarm.config import algo_hyperparameters
+
+    return algo_hyperparameters(name, dict(hp or {}))
 
 
 def make_algo(name: str, obs_dim: int, act_dim: int, cfg: Mapping | None, device, seed: int) -> SAC | DDPG:

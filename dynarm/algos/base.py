@@ -1,5 +1,5 @@
-"""What SAC and DDPG share around their update rules: the hyper-parameter check, seeded
-construction, the optimizer, acting, metrics and state dicts.
+"""What SAC and DDPG share around their update rules: the hyper-parameter check (against
+dynarm.config's schema), seeded construction, the optimizer, acting, metrics and state dicts.
 
 Determinism: network weights are drawn on the CPU from a generator seeded with ``seed``
 (the caller's global RNG is left untouched) and then moved, so they are the same on any
@@ -12,45 +12,24 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-from collections.abc import Mapping
 
 import torch
 import torch.nn as nn
 
-from dynarm.config import ConfigError
+from dynarm.config import ALGO_CONFIGS, algo_hyperparameters
 from dynarm.records import ALGO_METRICS
 
 from .nets import EnsembleMLP
 
 
-def make_config(name: str, cfg_cls: type, hp: Mapping) -> object:
-    """``cfg_cls(**hp)``, refusing unknown keys (a typo must not fall back to a default)."""
-    known = {f.name for f in dataclasses.fields(cfg_cls)}
-    for key in hp:
-        if key not in known:
-            raise ConfigError(f"unknown {name} hyper-parameter {key!r}; known: {', '.join(sorted(known))}")
-    try:
-        return cfg_cls(**hp)
-    except (TypeError, ValueError) as e:
-        raise ConfigError(f"bad {name} hyper-parameter: {e}") from None
-
-
-def normalise_config(cfg, floats: tuple[str, ...], ints: tuple[str, ...]) -> None:
-    """YAML may hand over lists and strings such as "3e-4": coerce, then check the shared fields."""
-    name = type(cfg).__name__
-    cfg.hidden = tuple(int(h) for h in cfg.hidden)
-    for k in floats:
-        setattr(cfg, k, float(getattr(cfg, k)))
-    for k in ints:
-        setattr(cfg, k, int(getattr(cfg, k)))
-    if not cfg.hidden or min(cfg.hidden) <= 0:
-        raise ValueError(f"{name}.hidden must be non-empty positive widths, got {cfg.hidden}")
-    if not (0.0 <= cfg.gamma <= 1.0 and 0.0 < cfg.tau <= 1.0):
-        raise ValueError(f"{name}: need 0 <= gamma <= 1 and 0 < tau <= 1, got {cfg.gamma}, {cfg.tau}")
-    if cfg.batch_size <= 0 or cfg.policy_frequency <= 0:
-        raise ValueError(f"{name}: batch_size and policy_frequency must be positive")
-    if not isinstance(cfg.critic_layer_norm, bool):  # not bool(): the string "false" would be true
-        raise ValueError(f"{name}.critic_layer_norm must be true or false, got {cfg.critic_layer_norm!r}")
+def normalise_config(cfg, floats: tuple[str, ...] = (), ints: tuple[str, ...] = ()) -> None:
+    """Check ``cfg`` (a hyper-parameter dataclass of sac.py or ddpg.py) against its algorithm's
+    schema in dynarm.config, and set its fields to the checked values (list widths as a tuple,
+    "3e-4" as a number); ValueError if bad. (``floats`` and ``ints``: the schema knows them.)"""
+    name = next(n for n, cls in ALGO_CONFIGS.items() if cls.__name__ == type(cfg).__name__)
+    checked = algo_hyperparameters(name, dataclasses.asdict(cfg))
+    for f in dataclasses.fields(checked):
+        setattr(cfg, f.name, getattr(checked, f.name))
 
 
 def adam(params, lr: float) -> torch.optim.Adam:
