@@ -205,8 +205,8 @@ def test_evaluation_uses_the_scenarios_recorded_with_the_run(good_run, tmp_path,
     tasks = tmp_path / "tasks"
     shutil.copytree(config.TASKS_DIR, tasks)
     env2 = yaml.safe_load((tasks / "DynArmEnv2.yaml").read_text())
-    env2["eval"]["scenario_seed"] += 1  # other scenarios
-    env2["obstacles"]["radius"] = 0.05  # another scene
+    env2["eval"] = {"scenario_seed": config.load_task_config("DynArmEnv2")["eval"]["scenario_seed"] + 1}  # other scenarios
+    env2["obstacles"] = {"radius": 0.05}  # another scene
     (tasks / "DynArmEnv2.yaml").write_text(yaml.safe_dump(env2))
     monkeypatch.setattr(config, "TASKS_DIR", tasks)
     c = rundir.load_config(run)

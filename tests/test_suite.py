@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from dynarm import arm
-from dynarm.config import ConfigError, apply_overrides, fill_later_keys, load_task_config
+from dynarm.config import ConfigError, apply_overrides, load_task_config, migrate
 from dynarm.readings import READINGS, task_overrides
 from dynarm.task import rewards
 from dynarm.task.scenarios import make_scenarios
@@ -220,7 +220,9 @@ def test_old_run_configs_read_with_the_keys_they_lacked():
     cfg = load_task_config("DynArmEnv1")
     old = copy.deepcopy(cfg)
     del old["reward"]["avoid"], old["target"]["train_region"], old["target"]["wide_box"], old["target"]["wide_clearance"]
-    assert fill_later_keys(old) == cfg
+    assert migrate({"task": old, "eval": {"task_config": old}}) == {
+        "config_version": 1, "task": cfg, "eval": {"task_config": cfg}, "reading": "paper", "compile": False,
+        "record": True}
     from dynarm import rundir
 
     c = rundir.load_config("results/runs/issue8-env1/DynArmEnv1-sac-improved-s0")

@@ -321,7 +321,7 @@ def test_critic_probe_reads_a_run_older_than_twin_critics(tmp_path):
     train(tmp_path, "algo=ddpg", "algo.twin_critics=false", "episodes=2", "eval.at_end=false")
     run = one_run(tmp_path)
     c = yaml.safe_load((run / "config.yaml").read_text())
-    del c["algo"]["twin_critics"]
+    del c["algo"]["twin_critics"], c["config_version"]  # as written then: before config versions too
     (run / "config.yaml").write_text(yaml.safe_dump(c))
     ckpt = run / "checkpoints" / "latest.pt"
     state = torch.load(ckpt, weights_only=True)
