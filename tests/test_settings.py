@@ -32,8 +32,9 @@ REACHABLE_RUN = RUNS / "issue9" / "DynArmEnv1-reachable-sac-improved-s0"
 
 @pytest.fixture(scope="module")
 def default() -> dict:
-    """A whole resolved run config as config.yaml holds it: DynArmEnv1, SAC, the paper reading."""
-    return rundir.read_config(PAPER_RUN)
+    """A whole resolved run config as config.yaml holds it: DynArmEnv1, SAC, the paper reading
+    (written before config versions: a key a test leaves out reads as the runs before it did)."""
+    return rundir.read_config(PAPER_RUN, filled=False)
 
 
 def _with(c: dict, **dotted) -> dict:
