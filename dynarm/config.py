@@ -476,7 +476,7 @@ def check_task(cfg: dict, where: str = "task") -> dict:
     if not isinstance(cfg, dict) or not isinstance(cfg.get("name"), str):
         raise ConfigError(f"{where} must be a task config (a mapping with a name)")
     scope = _Scope("task parameter", "task", prefix="" if where == "task" else f"{where}: ", floats=True)
-    return _plain(_validate(TaskConfig, cfg, scope))
+    return dataclasses.asdict(_validate(TaskConfig, cfg, scope))
 
 
 _SETTINGS = _Scope("", "the config")
@@ -514,10 +514,6 @@ def algo_hyperparameters(name: str, hp: dict):
     return _validate(cls, dict(hp), _Scope(f"{name} hyper-parameter", name, complete=False))
 
 
-def _plain(obj) -> dict:
-    return dataclasses.asdict(obj)
-
-
 # ---------------------------------------------------------------------------- tasks
 def load_task_config(name: str, overrides: dict[str, Any] | None = None) -> dict:
     """The validated config of task ``name``: the base task, then ``tasks/<name>.yaml``, then
@@ -531,7 +527,7 @@ def load_task_config(name: str, overrides: dict[str, Any] | None = None) -> dict
         raise ConfigError(f"{path}: not readable YAML ({' '.join(str(e).split())[:200]})") from None
     if not isinstance(own, dict) or own.get("name") != name:
         raise ConfigError(f"{path} must be a mapping that sets name: {name}")
-    base = _plain(TaskConfig(name=name))
+    base = dataclasses.asdict(TaskConfig(name=name))
     try:
         cfg = apply_overrides(base, own)
     except ConfigError as e:
@@ -585,7 +581,7 @@ def _defaults_of(cls: type) -> dict:
     for f in dataclasses.fields(cls):
         if f.default_factory is not dataclasses.MISSING:
             v = f.default_factory()
-            out[f.name] = _plain(v) if dataclasses.is_dataclass(v) else v
+            out[f.name] = dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v
         elif f.default is not dataclasses.MISSING:
             out[f.name] = list(f.default) if isinstance(f.default, tuple) else f.default
     return out
@@ -596,7 +592,7 @@ def defaults(task: str | None = None, algo: str = "sac") -> dict:
     the run settings, ``algo``'s hyper-parameters, and ``task`` (None: the base task, whose
     ``name`` is DynArmEnv1's) with the default variant's switches."""
     run = _defaults_of(RunSettings)
-    task_cfg = load_task_config(task) if task else _plain(TaskConfig(name="DynArmEnv1"))
+    task_cfg = load_task_config(task) if task else dataclasses.asdict(TaskConfig(name="DynArmEnv1"))
     run["episodes"] = task_cfg["train_episodes"]
     return {"config_version": CONFIG_VERSION, **run, "task": task_cfg,
             "algo": {"name": algo, **_defaults_of(ALGO_CONFIGS[algo])}}

@@ -1,5 +1,5 @@
-"""The paper's four variants, as the two task switches each one sets, and the task keys
-a run carries into its evaluation."""
+"""The paper's four variants, as the two task switches each one sets (the task keys a run
+carries into its evaluation are marked in dynarm.config: ``execution_switches()``)."""
 
 from __future__ import annotations
 
@@ -10,11 +10,6 @@ VARIANTS: dict[str, tuple[bool, bool]] = {
     "guidance_only": (True, False),
     "reward_only": (False, True),
 }
-
-# How the agent acts and what it observes: evaluation keeps these from the run's own task,
-# and takes everything else (scene, scenarios) from the evaluation task.
-EXECUTION_SWITCHES = ("guidance", "adaptive_reward", "guide", "observation", "done_outside_blend", "ee_only",
-                      "ik_orientation")
 
 
 def switches(variant: str) -> dict[str, bool]:

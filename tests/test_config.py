@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import hashlib
 import json
 from pathlib import Path
 
@@ -75,9 +74,9 @@ def test_there_are_committed_runs_of_every_age():
 def test_a_committed_run_reads_as_before_and_checks_whole(path):
     raw = yaml.safe_load(path.read_text())
     assert "config_version" not in raw  # written before config versions: version 0
-    migrated = migrate(raw)
-    assert migrated.pop("config_version") == config.CONFIG_VERSION
-    assert as_json(migrated) == as_json(old_reading(raw))
+    # version 1 is the reading of the tables; a later version's steps go on from there
+    assert as_json(migrate(raw)) == as_json(migrate({**old_reading(raw), "config_version": 1}))
+    assert migrate(raw)["config_version"] == config.CONFIG_VERSION
     assert migrate(migrate(raw)) == migrate(raw)  # a migrated config is today's: nothing more to do
     assert raw == yaml.safe_load(path.read_text())  # the config read is left as it was
     c = rundir.load_config(path.parent)  # read, migrated and checked whole
@@ -90,14 +89,15 @@ def test_migrate_steps_from_the_version_a_run_wrote():
     old = copy.deepcopy(task)
     del old["guide"], old["obstacles"]["between_fraction"]
     assert migrate({"task": old, "algo": {"name": "ddpg"}}) == {
-        "config_version": 1, "task": task, "algo": {"name": "ddpg", "critic_layer_norm": False, "twin_critics": False},
+        "config_version": config.CONFIG_VERSION, "task": task, "algo": {"name": "ddpg", "critic_layer_norm": False, "twin_critics": False},
         "reading": "paper", "compile": False, "record": True}
     # a config of this version is taken as it is: what it lacks, it lacks (the check says so)
-    assert migrate({"config_version": 1, "task": old}) == {"config_version": 1, "task": old}
+    now = config.CONFIG_VERSION
+    assert migrate({"config_version": now, "task": old}) == {"config_version": now, "task": old}
     with pytest.raises(ConfigError, match="task lacks guide"):
         config.check_task(old)
-    assert migrate({}) == migrate(None) == {"config_version": 1, "reading": "paper", "compile": False, "record": True}
-    for bad in (2, -1, "1", 1.0):
+    assert migrate({}) == migrate(None) == {"config_version": now, "reading": "paper", "compile": False, "record": True}
+    for bad in (now + 1, -1, "1", 1.0):
         with pytest.raises(ConfigError, match=f"config_version={bad!r} is not one this dynarm reads"):
             migrate({"config_version": bad})
 
@@ -120,9 +120,10 @@ def test_the_tasks_are_the_base_task_and_its_overrides():
     assert flat1.keys() == flat2.keys()
     assert {k for k in flat1 if flat1[k] != flat2[k]} == {"name", "dynamic_obstacles", "train_episodes"}
     assert env2["dynamic_obstacles"] is True and env2["train_episodes"] == 10000
-    # every value, type and key as tasks/*.yaml held them before the schema
-    digests = {t: hashlib.sha256(as_json(load_task_config(t)).encode()).hexdigest()[:16] for t in ("DynArmEnv1", "DynArmEnv2")}
-    assert digests == {"DynArmEnv1": "2471c4ea57e7835c", "DynArmEnv2": "d51095da36013619"}
+    # every value, type and key as the first paper run recorded them (its task and its
+    # evaluation's: tasks/*.yaml then), and its migration the keys added since
+    run = migrate(yaml.safe_load((RUNS / "issue8-env1" / "DynArmEnv1-sac-improved-s0" / "config.yaml").read_text()))
+    assert (as_json(run["task"]), as_json(run["eval"]["task_config"])) == (as_json(env1), as_json(env2))
 
 
 def test_overrides_nested_or_dotted_coerce_as_the_schema_says():

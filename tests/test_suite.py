@@ -220,9 +220,8 @@ def test_old_run_configs_read_with_the_keys_they_lacked():
     cfg = load_task_config("DynArmEnv1")
     old = copy.deepcopy(cfg)
     del old["reward"]["avoid"], old["target"]["train_region"], old["target"]["wide_box"], old["target"]["wide_clearance"]
-    assert migrate({"task": old, "eval": {"task_config": old}}) == {
-        "config_version": 1, "task": cfg, "eval": {"task_config": cfg}, "reading": "paper", "compile": False,
-        "record": True}
+    migrated = migrate({"task": old, "eval": {"task_config": old}})
+    assert migrated["task"] == migrated["eval"]["task_config"] == cfg
     from dynarm import rundir
 
     c = rundir.load_config("results/runs/issue8-env1/DynArmEnv1-sac-improved-s0")

@@ -1,3 +1,3 @@
 # @package _global_
-# The paper's task as we first read it (docs/reading.md): the tasks/*.yaml defaults, unchanged.
+# The paper's task as we first read it (docs/reading.md): the task defaults (dynarm/config.py, tasks/*.yaml), unchanged.
 reading: paper
