@@ -47,7 +47,7 @@ TASKS_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parent
 
 # The version of the run-config layout that new runs write (``config_version``); :func:`migrate`
 # brings an older one to it.
-CONFIG_VERSION = 2
+CONFIG_VERSION = 1
 
 
 class ConfigError(ValueError):
@@ -163,8 +163,7 @@ class Obstacles:
     radius: Positive = 0.075  # diameter 0.15
     height: Positive = 0.3
     centres: Annotated[list[Vector(3)], Len(2, 2)] = _default([[0.90, -0.40, 0.30], [1.05, -0.30, 0.30]])
-    train_speed_min: NonNegative = 0.0  # training: velocity resampled every control step, speed U[this, ...
-    train_speed_max: NonNegative = 0.15  # ... this]
+    train_speed_max: NonNegative = 0.15  # training: velocity resampled every control step, speed U[0, this]
     # training: each obstacle stays within ± this (x, y) of its initial centre, reflecting at the walls
     box_half_width: NonNegative = 0.15
     # training: nominal (at the centres above) | between (anywhere near the path to the target)
@@ -683,14 +682,9 @@ def _to_version_1(c: dict) -> None:
     _fill_algo(c, ("ddpg",), "twin_critics", False)  # one critic, before clipped double Q
 
 
-def _to_version_2(c: dict) -> None:
-    """Version 1: training speeds drawn from 0."""
-    _fill_task(c, "obstacles.train_speed_min", 0.0)
-
-
 # MIGRATIONS[v] brings a run config of version v to v + 1, in place. A parameter added to the
 # schema that older runs lack gets a new step here (and CONFIG_VERSION goes up by one).
-MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1, _to_version_2)
+MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1,)
 assert len(MIGRATIONS) == CONFIG_VERSION
 
 

@@ -45,15 +45,6 @@ def test_training_obstacles_stay_in_their_boxes():
     assert float((m.pos[..., :2] - centres[:, :2]).abs().max()) > 0.05
 
 
-def test_training_speeds_lie_between_min_and_max():
-    centres = torch.tensor(CFG["obstacles"]["centres"], dtype=torch.float32)
-    m = ObstacleMotion(centres, N, train_speed_min=0.1, train_speed_max=0.15, box_half_width=0.15)
-    m.resample(2 * torch.rand(N, 4, generator=torch.Generator().manual_seed(0)) - 1)
-    speed = m.vel.norm(dim=-1)
-    assert bool(((speed >= 0.1 - 1e-6) & (speed <= 0.15 + 1e-6)).all())
-    assert load_task_config("DynArmEnv2", {"obstacles.train_speed_min": 0.1})["obstacles"]["train_speed_min"] == 0.1
-
-
 def test_training_obstacles_reflect_at_the_wall():
     m, centres = _motion()
     x0 = centres[:, 0] + 0.15 - 0.004  # 4 mm from the +x wall ...

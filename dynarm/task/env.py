@@ -131,7 +131,7 @@ class DynArmEnv(BaseEnv):
         self._q_max = arm.Q_MAX.to(dev, f32)
         self._centres0 = torch.tensor(o["centres"], device=dev, dtype=f32).expand(n, 2, 3).clone()
         self.obstacle_motion = ObstacleMotion(self._centres0[0], n, train_speed_max=o["train_speed_max"],
-                                              box_half_width=o["box_half_width"], train_speed_min=o["train_speed_min"])
+                                              box_half_width=o["box_half_width"])
         self.rate = torch.ones(n, device=dev)
         self.target = torch.zeros(n, 3, device=dev)
         self._scenario = torch.full((n,), -1, device=dev, dtype=torch.long)

@@ -4,7 +4,7 @@ Pure batched torch over envs, no simulator: the env draws the random numbers and
 the actors along the :meth:`ObstacleMotion.plan` path.
 
 * Training envs: every control step a new horizontal velocity (uniform heading, speed
-  U[``train_speed_min``, ``train_speed_max``]) from :meth:`~ObstacleMotion.resample`; each obstacle stays in
+  U[0, ``train_speed_max``]) from :meth:`~ObstacleMotion.resample`; each obstacle stays in
   the box of half width ``box_half_width`` around its initial centre (``origin``),
   reflecting at the walls.
 * Evaluation envs (``eval_mask``): constant velocity on a straight line.
@@ -21,10 +21,9 @@ class ObstacleMotion:
     """Centres ``pos``, velocities ``vel`` and box centres ``origin``, each (N, 2, 3), and
     ``eval_mask`` (N,) of the envs on straight lines."""
 
-    def __init__(self, centres: torch.Tensor, num_envs: int, *, train_speed_max: float, box_half_width: float,
-                 train_speed_min: float = 0.0):
+    def __init__(self, centres: torch.Tensor, num_envs: int, *, train_speed_max: float, box_half_width: float):
         """``centres`` (2, 3): where every env starts before its first reset."""
-        self.train_speed_min, self.train_speed_max = train_speed_min, train_speed_max
+        self.train_speed_max = train_speed_max
         self.box_half_width = box_half_width
         start = centres.expand(num_envs, 2, 3)
         self.pos = start.clone()
@@ -46,7 +45,7 @@ class ObstacleMotion:
         """New velocities of the training envs from ``u`` (N, 4) uniform in [-1, 1): the
         headings of both obstacles, then their speeds. Evaluation envs keep theirs."""
         heading = (u[:, :2] + 1) * math.pi
-        speed = self.train_speed_min + (u[:, 2:] + 1) / 2 * (self.train_speed_max - self.train_speed_min)
+        speed = (u[:, 2:] + 1) / 2 * self.train_speed_max
         vel = torch.stack([speed * torch.cos(heading), speed * torch.sin(heading), torch.zeros_like(speed)], dim=-1)
         self.vel = torch.where(self.eval_mask[:, None, None], self.vel, vel)
 
