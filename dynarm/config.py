@@ -105,10 +105,12 @@ Rate = Annotated[Number, BeforeValidator(_text_to_number)]  # a hyper-parameter:
 
 
 def Choice(*options) -> Any:
+    """A string parameter that is one of ``options``."""
     return Annotated[str, OneOf(options)]
 
 
 def Vector(n: int, item=Number) -> Any:
+    """A list of exactly ``n`` values of type ``item`` (a tuple is taken, as a list)."""
     return Annotated[list[item], Len(n, n)]
 
 
@@ -273,36 +275,34 @@ Polyak = Annotated[Rate, Gt(0.0), Le(1.0)]
 
 
 @dataclass(config=SCHEMA)
-class SACConfig:
-    """SAC's hyper-parameters; what each does: ``dynarm/algos/sac.py``."""
+class OffPolicyConfig:
+    """The hyper-parameters SAC and DDPG share."""
 
     hidden: Widths = (256, 256)
     actor_lr: LearningRate = 3e-4
     critic_lr: LearningRate = 3e-4
-    alpha_lr: LearningRate = 3e-4
     gamma: Discount = 0.99
     tau: Polyak = 0.005
     batch_size: PositiveInt = 256
-    init_alpha: Annotated[Rate, Gt(0.0)] = 1.0
-    autotune: Flag = True
-    target_entropy: Rate | None = None  # None -> -act_dim
     policy_frequency: PositiveInt = 1
     critic_layer_norm: Flag = False
 
 
 @dataclass(config=SCHEMA)
-class DDPGConfig:
+class SACConfig(OffPolicyConfig):
+    """SAC's hyper-parameters; what each does: ``dynarm/algos/sac.py``."""
+
+    alpha_lr: LearningRate = 3e-4
+    init_alpha: Annotated[Rate, Gt(0.0)] = 1.0
+    autotune: Flag = True
+    target_entropy: Rate | None = None  # None -> -act_dim
+
+
+@dataclass(config=SCHEMA)
+class DDPGConfig(OffPolicyConfig):
     """DDPG's hyper-parameters; what each does: ``dynarm/algos/ddpg.py``."""
 
-    hidden: Widths = (256, 256)
-    actor_lr: LearningRate = 3e-4
-    critic_lr: LearningRate = 3e-4
-    gamma: Discount = 0.99
-    tau: Polyak = 0.005
-    batch_size: PositiveInt = 256
     exploration_noise: Annotated[Rate, Ge(0.0)] = 0.1
-    policy_frequency: PositiveInt = 1
-    critic_layer_norm: Flag = False
     twin_critics: Flag = True
 
 
