@@ -156,9 +156,6 @@ def read_config(run_dir: Path, *, filled: bool = True) -> dict:
         raise RunDirError(f"{path}: {e}") from None
 
 
-# The name tools/load.py imports for migrate (it goes when load.py calls dynarm.config.migrate).
-fill_later_settings = migrate
-
 
 def load_config(run_dir: Path) -> dict:
     """``config.yaml``, checked whole (every key a run reads, with its type and range)."""

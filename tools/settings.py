@@ -10,14 +10,13 @@ file stores it: the keys added since older runs were recorded are filled in the 
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 from collections.abc import Callable, Iterable
 
-from dynarm.config import flatten_keys
+from dynarm.config import default as schema_default
+from dynarm.config import flatten_keys, migrate
 from dynarm.readings import READINGS, task_overrides
-from dynarm.rundir import fill_later_settings
 
 
 def config_value(cfg: dict, dotted: str):
@@ -29,26 +28,31 @@ def config_value(cfg: dict, dotted: str):
         cur = cur[k]
     return cur
 
-# The options a setting's label names, in this order: (config key, its default, the label's
-# words for another value). A run at every default is labelled by its reading alone; an
-# option its reading sets (reachable: wide targets) is named only when it differs from that.
-SETTING_OPTIONS: tuple[tuple[str, object, Callable[[object], str]], ...] = (
-    ("task.obstacles.train_placement", "nominal", str),  # "between"
-    ("task.obstacles.between_fraction", 1.0, lambda v: f"in {v:.0%} of episodes"),  # "between, in 50% of episodes"
-    ("task.target.train_region", "nominal", lambda v: f"{v} targets"),  # "wide targets"
-    ("task.start.train_half_range", 0.05, lambda v: f"starts ±{v:g} rad"),  # "starts ±0.25 rad"
-    ("task.observation", "paper", lambda v: f"{v} obs"),  # "extended obs"
-    ("task.done_outside_blend", False, lambda v: "R_done unblended"),  # R_done added after the beta blend
-    ("task.reward.avoid", "paper", lambda v: f"{v} R_avoid"),  # "bounded R_avoid": 0 beyond d_b
-    ("algo.critic_layer_norm", False, lambda v: "critic LN"),
+# The options a setting's label names, in this order: (config key, its default — the schema's,
+# dynarm.config.default —, the label's words for another value). A run at every default is
+# labelled by its reading alone; an option its reading sets (reachable: wide targets) is named
+# only when it differs from that.
+_LABELS: tuple[tuple[str, Callable[[object], str]], ...] = (
+    ("task.guide", lambda v: f"{v} guide"),  # "field guide", "residual guide"
+    ("task.obstacles.train_placement", str),  # "between"
+    ("task.obstacles.between_fraction", lambda v: f"in {v:.0%} of episodes"),  # "between, in 50% of episodes"
+    ("task.target.train_region", lambda v: f"{v} targets"),  # "wide targets"
+    ("task.start.train_half_range", lambda v: f"starts ±{v:g} rad"),  # "starts ±0.25 rad"
+    ("task.observation", lambda v: f"{v} obs"),  # "extended obs"
+    ("task.done_outside_blend", lambda v: "R_done unblended"),  # R_done added after the beta blend
+    ("task.reward.avoid", lambda v: f"{v} R_avoid"),  # "bounded R_avoid": 0 beyond d_b
+    ("algo.critic_layer_norm", lambda v: "critic LN"),
     # DDPG's clipped double Q, its default (SAC has no such key: never named)
-    ("algo.twin_critics", True, lambda v: "twin critics" if v else "no twin critics"),
-    ("algo.critic_lr", 3e-4, lambda v: f"critic lr {v:g}"),  # "critic lr 0.0001"
-    ("train.updates_per_step", 1.0, lambda v: f"ups {v:g}"),  # "ups 0.5"
+    ("algo.twin_critics", lambda v: "twin critics" if v else "no twin critics"),
+    ("algo.critic_lr", lambda v: f"critic lr {v:g}"),  # "critic lr 0.0001"
+    ("train.updates_per_step", lambda v: f"ups {v:g}"),  # "ups 0.5"
 )
+SETTING_OPTIONS: tuple[tuple[str, object, Callable[[object], str]], ...] = tuple(
+    (key, schema_default(key), say) for key, say in _LABELS)
 # Left out of the setting's hash: what does not change what a run learns, and what the
 # variant itself sets (improved and traditional runs of one setting share it).
 NOT_SETTING = (
+    "config_version",  # how the config file is laid out, not what was trained
     "seed", "run_dir", "out_dir", "resume", "progress", "record", "device", "torch_threads",
     # Compiled and eager step math agree to float32 rounding, not bit for bit
     # (dynarm/task/kernels.py): the same training, so runs of either pool.
@@ -61,14 +65,15 @@ NOT_SETTING = (
     "eval.task_config.guidance", "eval.task_config.adaptive_reward",
 )
 # Named by the label instead (eval.task_config.observation mirrors task.observation).
-LABELLED = ("reading", "episodes", *(k for k, _, _ in SETTING_OPTIONS), "eval.task_config.observation")
+LABELLED = ("reading", "episodes", *(k for k, _, _ in SETTING_OPTIONS), "eval.task_config.observation",
+            "eval.task_config.guide")
 
 
 def _filled(c: dict) -> dict:
     """A copy of a run config with the keys added after older runs were recorded set to the
     values those runs had, as ``dynarm.rundir.read_config`` does (a config taken from an
     MCAP file gets the same setting as its config.yaml)."""
-    return fill_later_settings(copy.deepcopy(c) if isinstance(c, dict) else {})
+    return migrate(c) if isinstance(c, dict) else {}  # (a copy)
 
 
 def _drop(c: dict, dotted: str) -> None:
