@@ -8,6 +8,8 @@ The field tables are the one description of the data: the MCAP JSON schemas
 
 from __future__ import annotations
 
+from dynarm.task import rewards
+
 # name: (kind, shape, unit, description). kind: int | float | bool | vec.
 STEP_FIELDS: dict[str, tuple[str, tuple[int, ...], str, str]] = {
     "env": ("int", (), "", "index of the vectorised env that ran the episode"),
@@ -27,12 +29,7 @@ STEP_FIELDS: dict[str, tuple[str, tuple[int, ...], str, str]] = {
     "d_tar": ("float", (), "m", "distance end effector to target after the step"),
     "d_obs": ("float", (), "m", "smallest distance arm geometry to obstacle surfaces after the step"),
     "collision": ("bool", (), "", "any arm link touches an obstacle or the table (physics contacts)"),
-    "R_target": ("float", (), "", "approach reward term"),
-    "R_avoid": ("float", (), "", "obstacle-distance penalty term"),
-    "R_done": ("float", (), "", "terminal term: +30 success, -15 collision, else 0"),
-    "R_energy": ("float", (), "", "energy penalty term, -sum tanh(qdot^2)"),
-    "R_t": ("float", (), "", "R_target + R_avoid + R_done"),
-    "reward": ("float", (), "", "reward given to the learner (beta blend or R_t, per variant)"),
+    **{name: ("float", (), "", desc) for name, desc in rewards.RECORDED.items()},  # the reward terms and totals
     "beta": ("float", (), "", "adaptive-reward weight beta in [0, 1]"),
     "rate": ("float", (), "", "exploration-guidance rate in [0, 1] (1 = policy only)"),
     "terminated": ("bool", (), "", "episode ended by success or collision at this step"),
@@ -100,7 +97,7 @@ def episode_summary(steps: list[dict], wall_time: float) -> dict:
     last = steps[-1]
     return dict(
         env=last["env"], episode=last["episode"], scenario=last["scenario"],
-        **{"return": float(sum(s["reward"] for s in steps))}, length=len(steps),
+        **{"return": float(sum(s[rewards.REWARD] for s in steps))}, length=len(steps),
         success=bool(last["terminated"] and not last["collision"]), collision=bool(last["collision"]),
         timeout=bool(last["truncated"] and not last["terminated"]), rate=last["rate"],
         beta_mean=sum(s["beta"] for s in steps) / len(steps), d_obs_min=min(s["d_obs"] for s in steps),

@@ -2,7 +2,8 @@
 
 Each message is the whole scene after that step, in the one frame ``world`` (= DH frame 0,
 z up, metres), so any single message (what Foxglove shows after a seek) is complete and no
-transform tree is needed:
+transform tree is needed. What is drawn, where and in which colour is the model of
+:mod:`dynarm.scene_primitives` (the Rerun replay draws the same one); here it becomes entities:
 
 * ``arm/link1`` … ``arm/link6`` — the arm posed by forward kinematics of ``q_next``: link 1
   is the shoulder sphere, every other link its collision capsules
@@ -20,34 +21,25 @@ transform tree is needed:
 An entity whose logged value is null or non-finite (a diverged simulation) is left out of
 that message rather than drawn at a made-up place. The jsonschema registered with the
 messages is Foxglove's own ``foxglove.SceneUpdate`` schema (the structure of
-``schemas/jsonschema/SceneUpdate.json`` in foxglove/foxglove-sdk, descriptions left out).
+``schemas/jsonschema/SceneUpdate.json`` in foxglove/foxglove-sdk, descriptions left out;
+tests/data holds that file and tests/test_mcap_visual.py compares the two).
 """
 
 from __future__ import annotations
 
 import json
-import math
 from typing import Any
 
 import numpy as np
 import torch
 
-from dynarm.arm import CAPSULES, SHOULDER_RADIUS, capsule_segments, ee_position, forward_kinematics
-from dynarm.task.geometry import table_slabs
+from dynarm.arm import CAPSULES, SHOULDER_RADIUS, capsule_segments, forward_kinematics
+from dynarm.scene_primitives import PALETTE, PATH_THICKNESS, TARGET_RADIUS, EpisodeScene, SceneGeometry, unit_rgba
 
 SCHEMA_NAME = "foxglove.SceneUpdate"
 FRAME = "world"
 LINKS = tuple(range(1, 7))
 ENTITY_IDS = (*(f"arm/link{i}" for i in LINKS), "obstacle/0", "obstacle/1", "target", "table", "ee_path")
-
-_ARM = (200 / 255, 200 / 255, 210 / 255, 1.0)
-_OBSTACLES = ((230 / 255, 60 / 255, 60 / 255, 1.0), (240 / 255, 120 / 255, 180 / 255, 1.0))
-_TARGET = (1.0, 30 / 255, 30 / 255, 1.0)
-_TARGET_ZONE = (1.0, 30 / 255, 30 / 255, 0.25)
-_PATH = (40 / 255, 120 / 255, 230 / 255, 1.0)
-_TABLE = (150 / 255, 120 / 255, 90 / 255, 0.35)
-TARGET_RADIUS = 0.02
-PATH_THICKNESS = 0.004  # m
 _DECIMALS = 6  # µm / 1e-6: far below anything drawn, and half the JSON of full float repr
 
 
@@ -80,7 +72,14 @@ def _enum(title: str, names: tuple[str, ...]) -> dict:
 
 
 def scene_update_schema() -> dict:
-    """Foxglove's ``foxglove.SceneUpdate`` jsonschema (structure only; every field required)."""
+    """Foxglove's ``foxglove.SceneUpdate`` jsonschema (structure only; every field required).
+
+    Typed by hand rather than taken from the ``foxglove-sdk`` package: its typed messages
+    encode protobuf only (``SceneUpdate.get_schema().encoding == "protobuf"``), so with them the
+    topic would no longer be JSON that the stock ``mcap`` reader hands to ``json.loads``, the
+    package is a 19 MB native wheel, and building ~70 message objects a step costs more than the
+    string templates below. Without descriptions this is 6 KB per file instead of 50 KB.
+    """
     vec3 = _obj("foxglove.Vector3", {k: _num() for k in "xyz"})
     quat = _obj("foxglove.Quaternion", {k: _num() for k in "xyzw"})
     pose = _obj("foxglove.Pose", {"position": vec3, "orientation": quat})
@@ -172,7 +171,7 @@ def _js(x) -> str:
 
 
 def _rgba(c) -> str:
-    return _js({k: round(v, 3) for k, v in zip("rgba", c)})
+    return _js({k: round(v, 3) for k, v in zip("rgba", unit_rgba(c))})
 
 
 def _size(x: float, y: float, z: float) -> str:
@@ -202,78 +201,48 @@ def _cylinder(pose: str, size: str, color: str) -> str:
     return '{"pose":' + pose + ',"size":' + size + ',"bottom_scale":1.0,"top_scale":1.0,"color":' + color + "}"
 
 
-def _stack(steps: list[dict], name: str, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """(T, *shape) float array of a field (NaN where null) and (T,) whether it is all finite."""
-    a = np.full((len(steps), *shape), np.nan)
-    for i, s in enumerate(steps):
-        v = s.get(name)
-        if v is not None:
-            a[i] = np.asarray(v, dtype=np.float64).reshape(shape)
-    ok = np.isfinite(a.reshape(len(steps), -1)).all(axis=1)
-    return a, ok
-
-
 class SceneBuilder:
     """Builds the ``foxglove.SceneUpdate`` payloads (JSON bytes) of episodes in one task geometry."""
 
     def __init__(self, task_config: dict):
-        ob = task_config.get("obstacles") or {}
-        self.obstacle_radius = float(ob.get("radius", 0.075))
-        self.obstacle_height = float(ob.get("height", 0.3))
-        eta = (task_config.get("reward") or {}).get("eta")
-        self.target_radius = float(eta) if isinstance(eta, (int, float)) and math.isfinite(eta) and eta > 0 else None
-        slabs = []
-        table = task_config.get("table")
-        if isinstance(table, dict):
-            try:
-                slabs = table_slabs({"hole_half_width": 0.0, **table})
-            except (KeyError, TypeError, ValueError):
-                slabs = []  # a config without a usable table: no table drawn
-        color = _rgba(_TABLE)
+        geo = SceneGeometry.of(task_config)
+        self.geometry = geo
+        color = _rgba(PALETTE.table)
         self.table = ",".join('{"pose":' + _AT % tuple(c) + ',"size":' + _size(*(2 * v for v in h)) + ',"color":'
-                              + color + "}" for c, h in slabs)
-        self._arm = _rgba(_ARM)
+                              + color + "}" for c, h in geo.table_slabs)
+        self._arm = _rgba(PALETTE.arm)
         self._shoulder = _ball((0.0, 0.0, 0.0), _size(*[2 * SHOULDER_RADIUS] * 3), self._arm)
         self._cap_size = [(2 * c.radius, _size(*[2 * c.radius] * 3)) for c in CAPSULES]
-        d = 2 * self.obstacle_radius
-        self._obstacle_size = _size(d, d, self.obstacle_height)
-        self._obstacle_colors = [_rgba(c) for c in _OBSTACLES]
-        self._target = [(_size(*[2 * TARGET_RADIUS] * 3), _rgba(_TARGET))]
-        if self.target_radius:
-            self._target.append((_size(*[2 * self.target_radius] * 3), _rgba(_TARGET_ZONE)))
+        d = 2 * geo.obstacle_radius
+        self._obstacle_size = _size(d, d, geo.obstacle_height)
+        self._obstacle_colors = [_rgba(c) for c in PALETTE.obstacles]
+        self._target = [(_size(*[2 * TARGET_RADIUS] * 3), _rgba(PALETTE.target))]
+        if geo.target_zone_radius:
+            self._target.append((_size(*[2 * geo.target_zone_radius] * 3), _rgba(PALETTE.target_zone)))
         self._path = ('{"type":0,"pose":' + _AT % (0.0, 0.0, 0.0) + f',"thickness":{PATH_THICKNESS!r},'
-                      '"scale_invariant":false,"points":[%s],"color":' + _rgba(_PATH) + ',"colors":[],"indices":[]}')
+                      '"scale_invariant":false,"points":[%s],"color":' + _rgba(PALETTE.tip) + ',"colors":[],"indices":[]}')
 
     def episode(self, steps: list[dict], times_ns: list[int]) -> list[bytes]:
         """One SceneUpdate (JSON) per step: the scene after the step, stamped ``times_ns``."""
-        T = len(steps)
-        if T == 0:
+        if not steps:
             return []
-        q_next, ok_q = _stack(steps, "q_next", (6,))
-        q0, ok_q0 = _stack(steps[:1], "q", (6,))
-        ee, ok_ee = _stack(steps, "ee_pos", (3,))
-        tgt, ok_tgt = _stack(steps, "target_pos", (3,))
-        obs, ok_obs = _stack(steps, "obstacle_pos", (2, 3))
-        frames = forward_kinematics(torch.as_tensor(np.nan_to_num(np.vstack([q_next, q0]))))
-        seg = capsule_segments(frames[:T]).numpy()  # (T, C, 2, 3)
-        start = ee_position(frames[T:]).numpy()[0]
+        ep = EpisodeScene.from_records(steps)
+        seg = ep.capsules  # (T, C, 2, 3)
         axis = seg[:, :, 1] - seg[:, :, 0]
         centre = _r((seg[:, :, 0] + seg[:, :, 1]) / 2)
         length = _r(np.linalg.norm(axis, axis=-1))
         quat = _r(z_to(axis))
         ends = _r(seg)
-        obs_r, tgt_r = _r(obs), _r(tgt)
+        obs_r, tgt_r = _r(ep.obstacles), _r(ep.target)
         # The path so far at step i is a prefix of the whole path: format its points once.
-        pts = ([start] if ok_q0[0] else []) + [ee[i] for i in range(T) if ok_ee[i]]
-        path = [_POINT % tuple(p) for p in _r(np.array(pts))] if pts else []
-        n_path = np.cumsum(ok_ee) + int(ok_q0[0])
+        path = [_POINT % tuple(p) for p in _r(ep.path)]
         out = []
-        for i in range(T):
+        for i in range(len(ep)):
             t = int(times_ns[i])
             sec, nsec = divmod(t, 1_000_000_000)
             stamp = f"{{\"sec\":{sec},\"nsec\":{nsec}}}"
             ents = []
-            if ok_q[i]:
+            if ep.arm_ok[i]:
                 links: dict[int, tuple[list[str], list[str]]] = {1: ([self._shoulder], [])}
                 for c, cap in enumerate(CAPSULES):
                     d, ball = self._cap_size[c]
@@ -283,14 +252,14 @@ class SceneBuilder:
                     spheres += [_ball(ends[i][c][e], ball, self._arm) for e in _CAPS_ENDS[c]]
                 ents += [_ENTITY % (stamp, f"arm/link{k}", "", ",".join(links[k][0]), ",".join(links[k][1]), "")
                          for k in LINKS if k in links]
-            if ok_obs[i]:
+            if ep.obstacles_ok[i]:
                 ents += [_ENTITY % (stamp, f"obstacle/{k}", "", "", _cylinder(_AT % tuple(obs_r[i][k]),
                          self._obstacle_size, self._obstacle_colors[k]), "") for k in range(2)]
-            if ok_tgt[i]:
+            if ep.target_ok[i]:
                 ents.append(_ENTITY % (stamp, "target", "", ",".join(_ball(tgt_r[i], sz, col) for sz, col in self._target),
                                        "", ""))
             if self.table:
                 ents.append(_ENTITY % (stamp, "table", self.table, "", "", ""))
-            ents.append(_ENTITY % (stamp, "ee_path", "", "", "", self._path % ",".join(path[: n_path[i]])))
+            ents.append(_ENTITY % (stamp, "ee_path", "", "", "", self._path % ",".join(path[: ep.path_count[i]])))
             out.append(('{"deletions":[],"entities":[' + ",".join(ents) + "]}").encode())
         return out

@@ -17,6 +17,7 @@ import synthetic as S
 from dynarm.arm import CAPSULES, SHOULDER_RADIUS, capsule_segments, ee_position, forward_kinematics
 from dynarm.recording import EPISODE_GAP_NS, RunRecorder, scene_topic
 from dynarm.scene_msgs import ENTITY_IDS, SCHEMA_NAME, SceneBuilder, scene_update_schema
+from dynarm.scene_primitives import PALETTE, EpisodeScene
 
 torch.set_num_threads(1)
 DT = 0.05
@@ -119,6 +120,34 @@ def test_scene_topic_schema_and_messages_validate(eval_file):
         validate(json.loads(m.data), parsed)
 
 
+# foxglove-sdk's schemas/jsonschema/SceneUpdate.json, as published (commit ca8a1ce, last changed 9ed45b1).
+OFFICIAL_SCHEMA = Path(__file__).resolve().parent / "data" / "foxglove_SceneUpdate.json"
+
+
+def _structure(s, where: str = "$") -> dict:
+    """path -> value of every leaf of a jsonschema but its prose (descriptions, comments)."""
+    out = {}
+    items = s.items() if isinstance(s, dict) else enumerate(s) if isinstance(s, list) else None
+    if items is None:
+        return {where: s}
+    for k, v in items:
+        if k not in ("description", "$comment"):
+            out.update(_structure(v, f"{where}.{k}"))
+    out[where + " (keys)" if isinstance(s, dict) else where + " (length)"] = (
+        sorted(k for k in s if k not in ("description", "$comment")) if isinstance(s, dict) else len(s))
+    return out
+
+
+def test_registered_schema_is_foxglove_official(eval_file):
+    """Field by field: every property, type, title, required list, enum and bound of the schema in
+    the file is the official one's, and nothing is missing or extra."""
+    schema, _, _ = on(read(eval_file), scene_topic("eval"))[0]
+    ours, official = _structure(json.loads(schema.data)), _structure(json.loads(OFFICIAL_SCHEMA.read_text()))
+    differ = sorted(k for k in ours.keys() | official.keys() if ours.get(k, "<missing>") != official.get(k, "<missing>"))
+    assert not differ, [(k, ours.get(k, "<missing>"), official.get(k, "<missing>")) for k in differ[:10]]
+    assert len(official) > 500  # the whole schema was compared, not an empty file
+
+
 def test_schema_is_foxglove_scene_update():
     # The structure of foxglove-sdk's schemas/jsonschema/SceneUpdate.json (spot checks of what Foxglove reads).
     s = scene_update_schema()
@@ -157,6 +186,41 @@ def test_entities_of_every_message(eval_file):
             assert len(ents["table"]["cubes"]) == 4  # four slabs around the base's opening
             (line,) = ents["ee_path"]["lines"]
             assert line["type"] == 0 and len(line["points"]) == step + 2  # FK(q_0), then ee_pos of steps 0..step
+
+
+def test_colours_are_the_one_palette(eval_file):
+    ents = {e["id"]: e for e in json.loads(on(read(eval_file), scene_topic("eval"))[0][2].data)["entities"]}
+
+    def col(c: dict) -> tuple:
+        return c["r"], c["g"], c["b"], c["a"]
+
+    def unit(c) -> tuple:
+        return tuple(round(v / 255, 3) for v in c)
+
+    assert {col(p["color"]) for i in range(1, 7) for kind in ("spheres", "cylinders")
+            for p in ents[f"arm/link{i}"][kind]} == {unit(PALETTE.arm)}
+    assert [col(ents[f"obstacle/{k}"]["cylinders"][0]["color"]) for k in (0, 1)] == [unit(c) for c in PALETTE.obstacles]
+    assert [col(b["color"]) for b in ents["target"]["spheres"]] == [unit(PALETTE.target), unit(PALETTE.target_zone)]
+    assert {col(c["color"]) for c in ents["table"]["cubes"]} == {unit(PALETTE.table)}
+    assert col(ents["ee_path"]["lines"][0]["color"]) == unit(PALETTE.tip)
+
+
+def test_episode_scene_leaves_out_what_is_not_finite():
+    steps, _ = S.episode(0, S.EpisodeSpec(length=4, ret=1.0), DT)
+    steps[1]["ee_pos"] = None
+    steps[2]["target_pos"] = [float("nan")] * 3
+    steps[3]["q_next"] = None
+    ep = EpisodeScene.from_records(steps)
+    assert len(ep) == 4 and ep.arm_ok.tolist() == [True, True, True, False]
+    assert ep.target_ok.tolist() == [True, True, False, True] and ep.obstacles_ok.all()
+    assert ep.ee_ok.tolist() == [True, False, True, True]
+    assert ep.path_count.tolist() == [2, 2, 3, 4]  # FK of q_0, then the finite ee_pos
+    np.testing.assert_allclose(ep.path_until(3)[1:], [steps[k]["ee_pos"] for k in (0, 2, 3)])
+    start = ee_position(forward_kinematics(torch.tensor([steps[0]["q"]], dtype=torch.float64)))[0].numpy()
+    np.testing.assert_allclose(ep.path[0], start)
+    seg = capsule_segments(forward_kinematics(torch.tensor([steps[0]["q_next"]], dtype=torch.float64))).numpy()
+    np.testing.assert_allclose(ep.capsules[0], seg[0])
+    assert EpisodeScene.from_records(steps, q0=[np.nan] * 6).path_count.tolist() == [1, 1, 2, 3]
 
 
 def _rotate_z(q: dict) -> np.ndarray:

@@ -20,13 +20,15 @@ import torch
 from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from synthetic import EpisodeSpec, write_run
+from synthetic import EpisodeSpec, config, episode, write_run
 
 from dynarm import arm, urdf
-from dynarm.tools import replay, rerun_loader
+from dynarm.tools import replay, rerun_loader, rerun_scene
+from dynarm.scene_primitives import PALETTE
 from dynarm.tools.load import load_run
 
 rr_chunk = pytest.importorskip("rerun.chunk")
+rr = pytest.importorskip("rerun")
 torch.set_num_threads(1)
 
 DT = 0.05
@@ -110,12 +112,12 @@ def _one(row: dict, name: str):
 
 def link_poses(chunks) -> dict[str, np.ndarray]:
     """World pose (T, 4, 4) of every URDF link, composed from what the recording holds."""
-    (base,) = _records(chunks, f"{replay.BASE_ENTITY} (static)")
+    (base,) = _records(chunks, f"{rerun_scene.BASE_ENTITY} (static)")
     assert (_one(base, "parent_frame"), _one(base, "child_frame")) == ("tf#/world", "base_link")
     static = {_one(r, "child_frame"): (_one(r, "parent_frame"), _T(_one(r, "translation"), _one(r, "quaternion")))
               for r in _records(chunks, "tf_static (static)")}
     poses = {"base_link": _T(_one(base, "translation"), _one(base, "quaternion"))[None]}
-    for ent, child in zip(replay.JOINT_ENTITIES, urdf.LINK_NAMES[1:7]):
+    for ent, child in zip(rerun_scene.JOINT_ENTITIES, urdf.LINK_NAMES[1:7]):
         rows = sorted(_records(chunks, ent), key=lambda r: r["step"])
         assert {_one(r, "child_frame") for r in rows} == {child}
         parent = _one(rows[0], "parent_frame")
@@ -130,7 +132,7 @@ def capsule_ends(chunks, poses) -> dict[str, np.ndarray]:
     """Entity -> world end points (T, 2, 3) of every capsule the viewer draws."""
     out = {}
     for key in chunks:
-        if not key.startswith(replay.ROBOT_ENTITY) or not key.endswith("(static)"):
+        if not key.startswith(rerun_scene.ROBOT_ENTITY) or not key.endswith("(static)"):
             continue
         rows = _records(chunks, key)
         caps = [r for r in rows if r.get("Capsules3D:lengths")]
@@ -161,7 +163,7 @@ def check_arm(chunks, q: np.ndarray) -> None:
         mine = [k for k, c in enumerate(arm.CAPSULES) if c.link == i]
         for kind, n in (("visual_geometries", "visual"), ("collision_geometries/capsule", "collision")):
             for j, k in enumerate(mine):
-                ent = f"{replay.ROBOT_ENTITY}/{kind}/link{i}/{n}_{j}"
+                ent = f"{rerun_scene.ROBOT_ENTITY}/{kind}/link{i}/{n}_{j}"
                 # a capsule is the same whichever end is its first
                 assert np.allclose(drawn[ent], segs[:, k], atol=2e-5) or \
                     np.allclose(drawn[ent][:, ::-1], segs[:, k], atol=2e-5), ent
@@ -186,14 +188,14 @@ def test_rrd_default_path_and_blueprint(run, rrd):
 def test_rrd_entities_and_time_points(rrd):
     _, rows, timelines, _ = read_rrd(rrd)
     # every per-step entity: one row per logged step (7) on both timelines
-    for ent in replay.TIMED_ENTITIES:
+    for ent in rerun_scene.TIMED_ENTITIES:
         assert rows[ent] == 7, (ent, rows[ent])
         assert {"step", "sim_time"} <= timelines[ent], ent
-    for ent in (*replay.STATIC_ENTITIES, *replay.EPISODE_ENTITIES):
+    for ent in (*rerun_scene.STATIC_ENTITIES, *rerun_scene.EPISODE_ENTITIES):
         assert rows[f"{ent} (static)"] == 1, ent
     # the URDF's links, one entity per geometry, all static
     for link in urdf.LINK_NAMES[:7]:
-        assert rows[f"{replay.ROBOT_ENTITY}/visual_geometries/{link}/visual_0 (static)"] > 0, link
+        assert rows[f"{rerun_scene.ROBOT_ENTITY}/visual_geometries/{link}/visual_0 (static)"] > 0, link
     assert not any(k.startswith("world/arm/links") for k in rows)  # no hand-placed capsules any more
 
 
@@ -216,6 +218,56 @@ def test_rrd_time_values_and_scalars(rrd):
     assert np.allclose(vals, [0, 0, 0, 0, 0, 0, -15.0])
     ob = chunks["world/obstacles"][0].to_record_batch()
     assert np.allclose(ob.column("Cylinders3D:radii").to_pylist()[0], [0.075, 0.075])
+
+
+def _packed(c) -> int:
+    return int.from_bytes(bytes(c), "big")  # how Rerun stores a colour: 0xRRGGBBAA
+
+
+def test_rrd_draws_the_one_palette(rrd):
+    _, _, _, chunks = read_rrd(rrd)
+
+    def first(ent: str, column: str):
+        return chunks[ent][0].to_record_batch().column(column).to_pylist()[0]
+
+    assert first("world/obstacles", "Cylinders3D:colors") == [_packed(c) for c in PALETTE.obstacles]
+    assert first("world/obstacle_paths", "LineStrips3D:colors") == [_packed(c) for c in PALETTE.obstacles]
+    assert first("world/target", "Points3D:colors") == [_packed(PALETTE.target)]
+    assert first("world/target_zone", "Ellipsoids3D:colors") == [_packed(PALETTE.target_zone)]
+    assert np.allclose(first("world/target_zone", "Ellipsoids3D:half_sizes"), [[0.05] * 3])  # reward.eta
+    assert first("world/ee", "Points3D:colors") == first("world/ee_path", "LineStrips3D:colors") == [_packed(PALETTE.tip)]
+    assert first("world/table (static)", "Boxes3D:colors") == [_packed(PALETTE.table)]
+    assert first("world/arm/start (static)", "LineStrips3D:colors") == [_packed(PALETTE.start_pose)]
+    shown = []  # the capsules' colour as shown: the latest static write of each entity
+    for k in chunks:
+        caps = [r for r in _records(chunks, k) if r.get("Capsules3D:colors")] if k.startswith(rerun_scene.ROBOT_ENTITY) else []
+        if caps:
+            shown.append(max(caps, key=lambda r: r["rerun.controls.RowId"])["Capsules3D:colors"])
+    assert len(shown) == 2 * len(arm.CAPSULES) and all(c == [_packed(PALETTE.arm)] for c in shown)
+
+
+def test_live_scene_leaves_out_what_is_not_finite(tmp_path):
+    """The live path (dynarm-watch) draws a step's record; a null or NaN value empties its entity."""
+    steps, summary = episode(0, EpisodeSpec(length=3, ret=1.0), DT)
+    steps[1]["obstacle_pos"] = None
+    steps[2]["target_pos"] = [float("nan")] * 3
+    out = tmp_path / "live.rrd"
+    rec = rr.RecordingStream("t")
+    rec.save(out)
+    scene = rerun_scene.Scene(rec, config()["task"])
+    scene.begin(steps[0]["q"], "live")
+    for r in steps:
+        scene.step(r)
+    scene.end(summary)
+    rec.flush()
+    rec.disconnect()
+    _, rows, _, chunks = read_rrd(out)
+    for ent in rerun_scene.TIMED_ENTITIES:
+        assert rows[ent] == 3, ent
+    n = {ent: [len(r[col] or []) for r in sorted(_records(chunks, ent), key=lambda r: r["step"])]
+         for ent, col in (("world/obstacles", "Cylinders3D:centers"), ("world/target", "Points3D:positions"),
+                          ("world/ee", "Points3D:positions"))}
+    assert n == {"world/obstacles": [2, 0, 2], "world/target": [1, 1, 0], "world/ee": [1, 1, 1]}
 
 
 def test_rrd_verifies_with_rerun_cli(rrd):
@@ -261,10 +313,10 @@ def check_two_episodes(path: Path, q_next) -> None:
     """Both eval episodes, one after the other on continuous timelines, the arm right throughout."""
     _, rows, timelines, chunks = read_rrd(path)
     n = sum(LENGTHS)
-    for ent in replay.TIMED_ENTITIES:
+    for ent in rerun_scene.TIMED_ENTITIES:
         assert rows[ent] == n, (ent, rows[ent])
         assert {"step", "sim_time"} <= timelines[ent], ent
-    for ent in replay.EPISODE_ENTITIES:  # set at each episode's start
+    for ent in rerun_scene.EPISODE_ENTITIES:  # set at each episode's start
         assert rows[ent] == 2, ent
     steps = sorted(r["step"] for c in chunks["plots/distance/d_obs"] for r in c.to_record_batch().to_pylist())
     assert steps == list(range(n))
@@ -336,7 +388,7 @@ def test_rerun_viewer_runs_the_importer_on_a_run_directory(run, tmp_path, q_next
     # Rerun also opens the run's replay/*.rrd (their own recordings): take the folder's.
     (store,) = [e for e in rr_chunk.RrdReader(out).recordings() if e.application_id == run.name]
     _, rows, _, chunks = read_rrd(out, store)
-    assert rows[replay.JOINT_ENTITIES[0]] == sum(LENGTHS)
+    assert rows[rerun_scene.JOINT_ENTITIES[0]] == sum(LENGTHS)
     assert any(k.startswith("eval/step") for k in rows)  # Rerun's own view of the MCAP, same recording
     check_arm(chunks, np.vstack([q_next[0], q_next[1]]))
     other = tmp_path / "other.mcap"
@@ -347,3 +399,31 @@ def test_rerun_viewer_runs_the_importer_on_a_run_directory(run, tmp_path, q_next
     assert r.returncode == 0, r.stderr[-2000:]
     _, rows, _, _ = read_rrd(out2)
     assert rows and not any(k.startswith("world") for k in rows)
+
+
+# ----------------------------------------------------------------------------------------
+# the modules' edges
+
+
+def _tools_imports(module) -> set[str]:
+    """The dynarm.tools modules a module's source imports, at its top or inside a function."""
+    import ast
+
+    out = set()
+    for node in ast.walk(ast.parse(Path(module.__file__).read_text())):
+        if isinstance(node, ast.ImportFrom):
+            name = (node.module or "") if node.level == 0 else f"dynarm.tools.{node.module or ''}"
+            out |= {name} if node.module else {f"dynarm.tools.{a.name}" for a in node.names}
+        elif isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+    return {n.removeprefix("dynarm.tools.") for n in out if n.startswith("dynarm.tools.")}
+
+
+def test_replay_loader_and_scene_import_one_way():
+    """replay -> rerun_loader -> rerun_scene (and replay -> rerun_scene), never back, not even
+    through other modules."""
+    assert not _tools_imports(rerun_scene) & {"replay", "rerun_loader", "watch"}
+    assert "replay" not in _tools_imports(rerun_loader)
+    code = ("import sys, dynarm.tools.rerun_scene; assert not {'dynarm.tools.replay', 'dynarm.tools.rerun_loader'} "
+            "& set(sys.modules); import dynarm.tools.rerun_loader; assert 'dynarm.tools.replay' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

@@ -178,6 +178,38 @@ def test_terms_batched_equal_the_single_term_functions():
     assert torch.equal(t["R_energy"], rewards.r_energy(state["qdot"]))
 
 
+def test_the_declared_parameters_reach_each_term():
+    g = torch.Generator().manual_seed(3)
+    state = {"d_tar": 0.5 * torch.rand(N, generator=g), "d_obs": 0.1 * torch.rand(N, generator=g),
+             "success": torch.rand(N, generator=g) < 0.5, "collision": torch.rand(N, generator=g) < 0.3,
+             "qdot": torch.rand(N, 6, generator=g)}
+    d_prev = 0.5 * torch.rand(N, generator=g)
+    rw = dict(CFG["reward"], avoid="bounded", delta=0.07, rho=3.0, d_b=0.06, success_bonus=7.0, collision_penalty=-2.0)
+    t = rewards.terms(state, d_prev, rw)
+    assert tuple(t) == (*rewards.TERM_NAMES, "beta")
+    assert torch.equal(t["R_target"], rewards.r_target(d_prev, state["d_tar"], 0.07))
+    assert torch.equal(t["R_avoid"], rewards.r_avoid(state["d_obs"], 3.0, 0.06))
+    assert torch.equal(t["R_done"], rewards.r_done(state["success"], state["collision"], 7.0, -2.0))
+    assert torch.equal(t["R_energy"], rewards.r_energy(state["qdot"]))
+    paper = rewards.terms(state, d_prev, dict(rw, avoid="paper"))["R_avoid"]
+    assert torch.equal(paper, rewards.r_avoid(state["d_obs"], 3.0)) and not torch.equal(paper, t["R_avoid"])
+
+
+def test_each_reward_name_has_one_home():
+    """The step records, their descriptions and the replay's plots are the declared table's."""
+    from dynarm.records import STEP_FIELDS
+    from dynarm.tools.rerun_scene import REWARD_TERMS
+
+    names = [*rewards.TERM_NAMES, rewards.TASK_REWARD, rewards.REWARD]
+    assert list(rewards.RECORDED) == names == [t.name for t in rewards.PAPER_TABLE] + ["R_t", "reward"]
+    fields = list(STEP_FIELDS)
+    i = fields.index(names[0])
+    assert fields[i: i + len(names)] == names  # where the records always had them
+    assert {k: STEP_FIELDS[k] for k in names} == {k: ("float", (), "", d) for k, d in rewards.RECORDED.items()}
+    assert rewards.RECORDED["R_t"] == "R_target + R_avoid + R_done"
+    assert REWARD_TERMS == tuple(names)
+
+
 # ------------------------------------------------------------------ distances
 def _random_frames(seed=0, n=N, dtype=torch.float32):
     g = torch.Generator().manual_seed(seed)
@@ -258,13 +290,14 @@ def test_table_slabs_frame_the_opening():
     assert len(geometry.table_slabs(dict(t, hole_half_width=0.0))) == 1
 
 
-def test_replay_draws_the_simulated_table():
-    from dynarm.tools.replay import table_boxes
+def test_the_viewers_draw_the_simulated_table():
+    from dynarm.scene_primitives import SceneGeometry
 
-    c, hs = table_boxes(CFG["table"])
+    drawn = SceneGeometry.of({"table": CFG["table"]}).table_slabs
     slabs = geometry.table_slabs(CFG["table"])
-    assert np.array_equal(c, np.array([s[0] for s in slabs])) and np.array_equal(hs, np.array([s[1] for s in slabs]))
-    assert table_boxes({}) is None
+    assert np.array_equal(np.array([s[0] for s in drawn]), np.array([s[0] for s in slabs]))
+    assert np.array_equal(np.array([s[1] for s in drawn]), np.array([s[1] for s in slabs]))
+    assert SceneGeometry.of({}).table_slabs == () and SceneGeometry.of({"table": {}}).table_slabs == ()
 
 
 def test_obs_dim():

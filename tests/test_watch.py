@@ -13,7 +13,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_replay import link_poses, read_rrd
 
-from dynarm.tools import replay, watch
+from dynarm.tools import rerun_scene, watch
 
 rr = pytest.importorskip("rerun")
 torch.set_num_threads(1)
@@ -29,7 +29,7 @@ def watched(tmp_path_factory) -> tuple[Path, list[dict]]:
         pytest.skip(f"{RUN} not present")
     out = tmp_path_factory.mktemp("watch") / "w.rrd"
     rec = rr.RecordingStream(watch.APP_ID)
-    rec.save(out, default_blueprint=replay.blueprint())
+    rec.save(out, default_blueprint=rerun_scene.blueprint())
     summaries = watch.watch(RUN, rec, set_name="crossing", trials=2, progress=False)
     rec.flush()
     rec.disconnect()
@@ -42,10 +42,10 @@ def test_watch_records_every_step_of_every_trial(watched):
     assert [s["episode"] for s in summaries] == [0, 1]
     n = sum(s["length"] for s in summaries)
     _, rows, timelines, chunks = read_rrd(path)
-    for ent in replay.TIMED_ENTITIES:  # the replay's entities, one row per step
+    for ent in rerun_scene.TIMED_ENTITIES:  # the replay's entities, one row per step
         assert rows[ent] == n, (ent, rows[ent], n)
         assert {"step", "sim_time"} <= timelines[ent], ent
-    steps = sorted(r["step"] for c in chunks[replay.JOINT_ENTITIES[0]] for r in c.to_record_batch().to_pylist())
+    steps = sorted(r["step"] for c in chunks[rerun_scene.JOINT_ENTITIES[0]] for r in c.to_record_batch().to_pylist())
     assert steps == list(range(n))  # trials one after another
     assert rows["episode"] == 4  # each trial: "running" at its start, its summary at its end
     assert rows["world/arm/start"] == 2

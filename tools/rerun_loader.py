@@ -1,5 +1,5 @@
 """``rerun-importer-dynarm PATH`` — Rerun's external importer for dynarm recordings, so that
-``rerun <run>`` shows the run's evaluation episodes in the scene of :mod:`dynarm.tools.replay`.
+``rerun <run>`` shows the run's evaluation episodes in the scene of :mod:`dynarm.tools.rerun_scene`.
 
 The viewer runs every executable named ``rerun-importer-*`` on ``$PATH`` for each path it
 opens, with the path and a few recommended settings (``--application-id``,
@@ -38,7 +38,7 @@ from mcap.stream_reader import StreamReader
 
 from dynarm.recording import SCHEMA_NAMES
 from .load import RunInfo, polars_schema, scene_config
-from .replay import Scene, blueprint
+from .rerun_scene import Scene, blueprint
 
 APP_ID = "dynarm"
 INCOMPATIBLE = getattr(rr, "EXTERNAL_IMPORTER_INCOMPATIBLE_EXIT_CODE", 66)

@@ -18,7 +18,7 @@ from dynarm import TASK_IDS, arm
 from dynarm.agent import DynArm
 from dynarm.config import ConfigError, apply_overrides, load_task_config
 from dynarm.task import obs_dim, rewards, scene
-from dynarm.task.kernels import StepKernels, with_totals
+from dynarm.task.kernels import StepKernels
 from dynarm.task.obstacles import ObstacleMotion
 from dynarm.task.scenarios import make_scenarios
 from dynarm.task.placement import PLACEMENTS, between_placements
@@ -318,17 +318,17 @@ class DynArmEnv(BaseEnv):
 
     @torch.no_grad()
     def compute_dense_reward(self, obs, action, info):
-        """Each reward term, ``beta`` and ``R_t`` into ``info``; returns their composition
-        by :attr:`reward_table` (also ``info["reward"]``)."""
+        """Each reward term, ``beta`` and the totals of :func:`~dynarm.task.rewards.with_totals`
+        into ``info``; returns the composition by :attr:`reward_table`."""
         if self._executed is None:  # a reset: nothing earned yet, beta of the start
             terms = rewards.terms(info, info["d_tar"], self.cfg["reward"])
-            terms.update({k: torch.zeros_like(terms[k]) for k in ("R_target", "R_avoid", "R_done", "R_energy")})
-            terms = with_totals(terms, self.reward_table)
+            terms.update({k: torch.zeros_like(terms[k]) for k in rewards.TERM_NAMES})
+            terms = rewards.with_totals(terms, self.reward_table)
         else:
             terms = self.kernels.reward(self._executed["d_tar"], info["d_tar"], info["d_obs"], info["success"],
                                         info["collision"], info["qdot"])
         info.update(terms)
-        return info["reward"]
+        return info[rewards.REWARD]
 
     def get_obs(self, info: dict | None = None, unflattened: bool = False):
         if info is None:

@@ -57,16 +57,9 @@ def measure(q, target, obstacle_pos, *, cfg: dict):
 
 
 def reward(d_tar_before, d_tar, d_obs, success, collision, qdot, *, cfg: dict, table: tuple):
-    """The reward terms, ``beta``, ``R_t`` and ``reward`` of one step (a dict)."""
+    """Every reward term, ``beta`` and the totals (:func:`~dynarm.task.rewards.with_totals`) of one step (a dict)."""
     state = {"d_tar": d_tar, "d_obs": d_obs, "success": success, "collision": collision, "qdot": qdot}
-    return with_totals(rewards.terms(state, d_tar_before, cfg["reward"]), table)
-
-
-def with_totals(terms: dict, table: tuple) -> dict:
-    """``terms`` (the reward terms and ``beta``) plus ``R_t`` and their composition ``reward``."""
-    terms["R_t"] = terms["R_target"] + terms["R_avoid"] + terms["R_done"]
-    terms["reward"] = rewards.compose(table, terms, terms["beta"])
-    return terms
+    return rewards.with_totals(rewards.terms(state, d_tar_before, cfg["reward"]), table)
 
 
 class StepKernels:

@@ -1,5 +1,6 @@
-"""The reward: the paper's terms (eqs. 7-14, Table 2), one small function each, and the
-table that says how the task composes them.
+"""The reward: the paper's terms (eqs. 7-14, Table 2), one small function each, declared once
+(:data:`PAPER_TABLE`: name, function, parameters, weight, share), and the table that says how
+a task config composes them. The env, the step records and the replay take the names from here.
 
 All arguments are batched tensors of shape (N,) (``qdot`` is (N, 6)); parameters come
 from the task config's ``reward`` block. Signs the paper's text leaves ambiguous are read
@@ -9,7 +10,8 @@ as: approaching pays, obstacles and energy cost (docs/reading.md).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import torch
@@ -59,45 +61,92 @@ def guidance_rate(episode: int, max_episode: int) -> float:
     return min(1.0, math.log(episode + 1) / math.log(max_episode + 1))
 
 
-def terms(state: dict[str, torch.Tensor], d_tar_prev: torch.Tensor, rw: dict) -> dict[str, torch.Tensor]:
-    """Every term and ``beta`` of one step from the env's state after it (``d_tar``,
-    ``d_obs``, ``success``, ``collision``, the executed ``qdot``) and ``d_tar`` before it."""
-    return {
-        "R_target": r_target(d_tar_prev, state["d_tar"], rw["delta"]),
-        "R_avoid": r_avoid(state["d_obs"], rw["rho"], rw["d_b"] if rw["avoid"] == "bounded" else None),
-        "R_done": r_done(state["success"], state["collision"], rw["success_bonus"], rw["collision_penalty"]),
-        "R_energy": r_energy(state["qdot"]),
-        "beta": beta(state["d_obs"], rw["k_o"], rw["d_b"]),
-    }
-
-
-# ---------------------------------------------------------------------- composition
+# ---------------------------------------------------------------------- the table
 Blend = Literal["beta", "energy", "outside"]
+
+
+def _no_params(rw: dict) -> dict:
+    return {}
+
+
+def _from_block(*keys: str) -> Callable[[dict], dict]:
+    """Parameters that are entries of the reward block, under the same names."""
+    return lambda rw: {k: rw[k] for k in keys}
 
 
 @dataclass(frozen=True)
 class RewardTerm:
-    """One term of the reward: ``weight * term`` goes into β's share (``beta``), into
-    (1 - β)'s share (``energy``) or is added after the blend (``outside``)."""
+    """One term of the reward, declared as Isaac Lab's ``RewTerm(func, weight, params)``:
+    its value is ``func(*(state[k] for k in inputs), **params(reward block))``, and
+    ``weight * value`` goes into β's share (``beta``), into (1 - β)'s share (``energy``) or
+    is added after the blend (``outside``)."""
 
-    name: str  # the term's key in ``terms()`` and in the env's info
+    name: str  # the term's key in ``terms()``, the env's info, the step records and the replay's plots
     weight: float
     blend: Blend
+    func: Callable[..., torch.Tensor] | None = None  # None: a term whose value is given (compose only)
+    inputs: tuple[str, ...] = ()  # state entries passed to func, in order; d_tar_prev: d_tar before the step
+    params: Callable[[dict], dict] = _no_params  # the task's reward block -> func's keyword arguments
+    description: str = ""  # what the step records say of it
+
+
+def _avoid_params(rw: dict) -> dict:
+    return {"rho": rw["rho"], "d_b": rw["d_b"] if rw["avoid"] == "bounded" else None}
+
+
+R_TARGET = RewardTerm("R_target", 1.0, "beta", r_target, ("d_tar_prev", "d_tar"), _from_block("delta"),
+                      "approach reward term")
+R_AVOID = RewardTerm("R_avoid", 1.0, "beta", r_avoid, ("d_obs",), _avoid_params, "obstacle-distance penalty term")
+R_DONE = RewardTerm("R_done", 1.0, "beta", r_done, ("success", "collision"),
+                    _from_block("success_bonus", "collision_penalty"),
+                    "terminal term: +30 success, -15 collision, else 0")
+R_ENERGY = RewardTerm("R_energy", 1.0, "energy", r_energy, ("qdot",), _no_params,
+                      "energy penalty term, -sum tanh(qdot^2)")
+# The paper's reward (eq. 14): beta * R_t + (1 - beta) * R_energy, R_t the sum of the beta terms.
+# Every variant computes and records all four; reward_table says which it pays, and how.
+PAPER_TABLE: tuple[RewardTerm, ...] = (R_TARGET, R_AVOID, R_DONE, R_ENERGY)
+TERM_NAMES = tuple(t.name for t in PAPER_TABLE)
+# The totals each step records beside the terms: the paper's task reward R_t and what the learner gets.
+TASK_TERMS = tuple(t for t in PAPER_TABLE if t.blend == "beta")
+TASK_REWARD = "R_t"
+REWARD = "reward"
+RECORDED: dict[str, str] = {  # name -> description of every reward value a step records, in record order
+    **{t.name: t.description for t in PAPER_TABLE},
+    TASK_REWARD: " + ".join(t.name for t in TASK_TERMS),
+    REWARD: "reward given to the learner (beta blend or R_t, per variant)",
+}
+
+
+def terms(state: dict[str, torch.Tensor], d_tar_prev: torch.Tensor, rw: dict) -> dict[str, torch.Tensor]:
+    """Every term of :data:`PAPER_TABLE` and ``beta`` of one step from the env's state after it
+    (``d_tar``, ``d_obs``, ``success``, ``collision``, the executed ``qdot``) and ``d_tar`` before it."""
+    state = {**state, "d_tar_prev": d_tar_prev}
+    out = {t.name: t.func(*(state[k] for k in t.inputs), **t.params(rw)) for t in PAPER_TABLE}
+    out["beta"] = beta(state["d_obs"], rw["k_o"], rw["d_b"])
+    return out
 
 
 def reward_table(cfg: dict) -> tuple[RewardTerm, ...]:
-    """The reward of task config ``cfg``, declared.
+    """The reward of task config ``cfg``, declared: the terms it pays, each with its share.
 
-    Adaptive reward (paper eq. 14): ``beta * R_t + (1 - beta) * R_energy`` with
-    ``R_t = R_target + R_avoid + R_done``; ``done_outside_blend`` moves R_done after the
-    blend. Traditional: ``R_t`` alone.
+    Adaptive reward: :data:`PAPER_TABLE`; ``done_outside_blend`` moves R_done after the
+    blend. Traditional: ``R_t`` alone (the beta terms, added outside any blend).
     """
     if not cfg["adaptive_reward"]:
-        return (RewardTerm("R_target", 1.0, "outside"), RewardTerm("R_avoid", 1.0, "outside"),
-                RewardTerm("R_done", 1.0, "outside"))
-    done: Blend = "outside" if cfg["done_outside_blend"] else "beta"
-    return (RewardTerm("R_target", 1.0, "beta"), RewardTerm("R_avoid", 1.0, "beta"), RewardTerm("R_done", 1.0, done),
-            RewardTerm("R_energy", 1.0, "energy"))
+        return tuple(replace(t, blend="outside") for t in TASK_TERMS)
+    if cfg["done_outside_blend"]:
+        return tuple(replace(t, blend="outside") if t is R_DONE else t for t in PAPER_TABLE)
+    return PAPER_TABLE
+
+
+def with_totals(values: dict, table: tuple[RewardTerm, ...]) -> dict:
+    """``values`` (every term and ``beta``) plus ``R_t`` and their composition by ``table``, ``reward``."""
+    r_t = values[TASK_TERMS[0].name]
+    for t in TASK_TERMS[1:]:
+        r_t = r_t + values[t.name]
+    values[TASK_REWARD] = r_t
+    values[REWARD] = compose(table, values, values["beta"])
+    return values
 
 
 def compose(table: tuple[RewardTerm, ...], values: dict[str, torch.Tensor], b: torch.Tensor) -> torch.Tensor:
