@@ -213,8 +213,8 @@ class RunRecorder:
         self._closed = False
         self._scene = None
         if scene:
-            # Imported here: the scene needs the arm's kinematics (torch), readers of the
-            # topic names (tools.load, tools.datadoc) do not.
+            # Imported here: only a recorder that draws needs the arm's kinematics; readers of
+            # the topic names (tools.load, tools.datadoc) do not.
             from dynarm import scene_msgs
 
             self._scene = scene_msgs.SceneBuilder(scene_msgs.scene_task_config(config, split))

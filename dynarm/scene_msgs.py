@@ -220,7 +220,8 @@ class SceneBuilder:
         if geo.target_zone_radius:
             self._target.append((_size(*[2 * geo.target_zone_radius] * 3), _rgba(PALETTE.target_zone)))
         self._path = ('{"type":0,"pose":' + _AT % (0.0, 0.0, 0.0) + f',"thickness":{PATH_THICKNESS!r},'
-                      '"scale_invariant":false,"points":[%s],"color":' + _rgba(PALETTE.tip) + ',"colors":[],"indices":[]}')
+                      '"scale_invariant":false,"points":[%s],"color":' + _rgba(PALETTE.tip)
+                      + ',"colors":[],"indices":[]}')
 
     def episode(self, steps: list[dict], times_ns: list[int]) -> list[bytes]:
         """One SceneUpdate (JSON) per step: the scene after the step, stamped ``times_ns``."""

@@ -100,23 +100,27 @@ class EpisodeScene:
     q_next: np.ndarray  # (T, 6) joints after each step: the arm's pose
     obstacles: np.ndarray  # (T, 2, 3) cylinder centres
     target: np.ndarray  # (T, 3)
-    ee: np.ndarray  # (T, 3) the tip (torch tip of the arm)
+    ee: np.ndarray  # (T, 3) the tip (the arm's torch tip)
     path: np.ndarray  # (P, 3) the tip's path: FK of step 0's q, then every finite ee_pos
     path_count: np.ndarray  # (T,) how many points of ``path`` lie behind the tip after step i
+    arm_ok: np.ndarray  # (T,) bool, per step: q_next is finite (else no arm is drawn)
+    obstacles_ok: np.ndarray  # (T,) both centres are finite
+    target_ok: np.ndarray
+    ee_ok: np.ndarray
 
     @classmethod
     def of(cls, q0, q_next, ee_pos, target_pos, obstacle_pos) -> EpisodeScene:
         """From arrays (NaN where not logged): step 0's joints ``q0`` (6,), then per step
         ``q_next`` (T, 6), ``ee_pos`` (T, 3), ``target_pos`` (T, 3), ``obstacle_pos`` (T, 2, 3)."""
         q0 = np.asarray(q0, dtype=np.float64).reshape(1, 6)
+        q_next = np.asarray(q_next, dtype=np.float64).reshape(-1, 6)
         ee = np.asarray(ee_pos, dtype=np.float64).reshape(-1, 3)
-        start = _finite(q0)
-        ok_ee = _finite(ee)
-        path = np.concatenate([ee_position(_fk(q0)).numpy()[start], ee[ok_ee]])
-        return cls(np.asarray(q_next, dtype=np.float64).reshape(-1, 6),
-                   np.asarray(obstacle_pos, dtype=np.float64).reshape(-1, 2, 3),
-                   np.asarray(target_pos, dtype=np.float64).reshape(-1, 3), ee, path,
-                   np.cumsum(ok_ee) + int(start[0]))
+        target = np.asarray(target_pos, dtype=np.float64).reshape(-1, 3)
+        obstacles = np.asarray(obstacle_pos, dtype=np.float64).reshape(-1, 2, 3)
+        start, ee_ok = _finite(q0), _finite(ee)
+        path = np.concatenate([ee_position(_fk(q0)).numpy()[start], ee[ee_ok]])
+        return cls(q_next, obstacles, target, ee, path, np.cumsum(ee_ok) + int(start[0]),
+                   _finite(q_next), _finite(obstacles), _finite(target), ee_ok)
 
     @classmethod
     def from_records(cls, steps: list[dict], q0=None) -> EpisodeScene:
@@ -128,22 +132,6 @@ class EpisodeScene:
 
     def __len__(self) -> int:
         return len(self.q_next)
-
-    @functools.cached_property
-    def arm_ok(self) -> np.ndarray:
-        return _finite(self.q_next)
-
-    @functools.cached_property
-    def obstacles_ok(self) -> np.ndarray:
-        return _finite(self.obstacles)
-
-    @functools.cached_property
-    def target_ok(self) -> np.ndarray:
-        return _finite(self.target)
-
-    @functools.cached_property
-    def ee_ok(self) -> np.ndarray:
-        return _finite(self.ee)
 
     @functools.cached_property
     def capsules(self) -> np.ndarray:

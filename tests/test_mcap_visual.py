@@ -143,8 +143,10 @@ def test_registered_schema_is_foxglove_official(eval_file):
     the file is the official one's, and nothing is missing or extra."""
     schema, _, _ = on(read(eval_file), scene_topic("eval"))[0]
     ours, official = _structure(json.loads(schema.data)), _structure(json.loads(OFFICIAL_SCHEMA.read_text()))
-    differ = sorted(k for k in ours.keys() | official.keys() if ours.get(k, "<missing>") != official.get(k, "<missing>"))
-    assert not differ, [(k, ours.get(k, "<missing>"), official.get(k, "<missing>")) for k in differ[:10]]
+    both = sorted(ours.keys() | official.keys())
+    differ = [(k, ours.get(k, "<missing>"), official.get(k, "<missing>")) for k in both]
+    differ = [d for d in differ if d[1] != d[2]]
+    assert not differ, differ[:10]
     assert len(official) > 500  # the whole schema was compared, not an empty file
 
 

@@ -235,15 +235,19 @@ def test_rrd_draws_the_one_palette(rrd):
     assert first("world/target", "Points3D:colors") == [_packed(PALETTE.target)]
     assert first("world/target_zone", "Ellipsoids3D:colors") == [_packed(PALETTE.target_zone)]
     assert np.allclose(first("world/target_zone", "Ellipsoids3D:half_sizes"), [[0.05] * 3])  # reward.eta
-    assert first("world/ee", "Points3D:colors") == first("world/ee_path", "LineStrips3D:colors") == [_packed(PALETTE.tip)]
+    assert first("world/ee", "Points3D:colors") == [_packed(PALETTE.tip)]
+    assert first("world/ee_path", "LineStrips3D:colors") == [_packed(PALETTE.tip)]
     assert first("world/table (static)", "Boxes3D:colors") == [_packed(PALETTE.table)]
     assert first("world/arm/start (static)", "LineStrips3D:colors") == [_packed(PALETTE.start_pose)]
-    shown = []  # the capsules' colour as shown: the latest static write of each entity
-    for k in chunks:
-        caps = [r for r in _records(chunks, k) if r.get("Capsules3D:colors")] if k.startswith(rerun_scene.ROBOT_ENTITY) else []
-        if caps:
-            shown.append(max(caps, key=lambda r: r["rerun.controls.RowId"])["Capsules3D:colors"])
-    assert len(shown) == 2 * len(arm.CAPSULES) and all(c == [_packed(PALETTE.arm)] for c in shown)
+    shown = {}  # the arm's colours as shown: the latest static write of each geometry entity
+    for k in (k for k in chunks if k.startswith(rerun_scene.ROBOT_ENTITY)):
+        for kind in ("Capsules3D", "Ellipsoids3D", "Cylinders3D"):
+            rows = [r for r in _records(chunks, k) if r.get(f"{kind}:colors")]
+            if rows:
+                shown[k, kind] = max(rows, key=lambda r: r["rerun.controls.RowId"])[f"{kind}:colors"]
+    kinds = [kind for _, kind in shown]
+    assert kinds.count("Capsules3D") == 2 * len(arm.CAPSULES) and kinds.count("Ellipsoids3D") == 2  # + the shoulder
+    assert set(map(tuple, shown.values())) == {(_packed(PALETTE.arm),)}
 
 
 def test_live_scene_leaves_out_what_is_not_finite(tmp_path):

@@ -75,6 +75,9 @@ def frame_origins(q: np.ndarray) -> np.ndarray:
     return forward_kinematics(torch.as_tensor(np.array(q, dtype=np.float64)))[:, :, :3, 3].numpy()
 
 
+_SHAPES = {"sphere": rr.Ellipsoids3D, "cylinder": rr.Cylinders3D}  # how Rerun's URDF loader logs them
+
+
 class ArmModel:
     """The generated URDF in Rerun: its link geometry logged once (static), posed per step by
     one joint transform per revolute joint, computed by Rerun's own URDF joint model."""
@@ -90,26 +93,28 @@ class ArmModel:
 
     def log_model(self, rec: rr.RecordingStream) -> None:
         self.tree.log_urdf_to_recording(rec)
-        # Rerun's URDF loader (0.41) logs a URDF capsule as Capsules3D(lengths, radii), which
-        # runs from the origin to (0, 0, length); a URDF capsule is centred on its origin. So
-        # every link would be drawn half its length off: centre them again (static, same entity).
-        for ent, cap in self.capsules():
-            rec.log(ent, rr.Capsules3D(lengths=[cap[0]], radii=[cap[1]], translations=[(0.0, 0.0, -cap[0] / 2)],
-                                       colors=[PALETTE.arm]), static=True)
+        for ent, geo in self.geometries():
+            if geo.tag == "capsule":
+                # Rerun's URDF loader (0.41) logs a URDF capsule as Capsules3D(lengths, radii), which
+                # runs from the origin to (0, 0, length); a URDF capsule is centred on its origin. So
+                # every link would be drawn half its length off: centre them again (static, same entity).
+                length, radius = float(geo.get("length")), float(geo.get("radius"))
+                rec.log(ent, rr.Capsules3D(lengths=[length], radii=[radius], translations=[(0.0, 0.0, -length / 2)],
+                                           colors=[PALETTE.arm]), static=True)
+            elif geo.tag in _SHAPES:  # the shoulder sphere, the pedestal: the arm's colour too
+                rec.log(ent, _SHAPES[geo.tag].from_fields(colors=[PALETTE.arm]), static=True)
         # The URDF's frames form their own tree: hang its root on the world (= DH frame 0).
         rec.log(BASE_ENTITY, rr.Transform3D(parent_frame="tf#/world", child_frame=self.root), static=True)
 
-    def capsules(self) -> list[tuple[str, tuple[float, float]]]:
-        """(entity, (length, radius)) of every capsule the URDF draws, visual and collision."""
+    def geometries(self) -> list[tuple[str, ET.Element]]:
+        """(entity, URDF shape element) of every geometry the URDF draws, visual and collision."""
         out = []
         for link in ET.parse(self.path).getroot().iter("link"):
             name = link.get("name")
             for tag, paths in (("visual", self.tree.get_visual_geometry_paths(name)),
                                ("collision", self.tree.get_collision_geometry_paths(name))):
                 for ent, el in zip(paths, link.findall(tag)):  # both in the URDF's order
-                    cap = el.find("geometry/capsule")
-                    if cap is not None:
-                        out.append((ent, (float(cap.get("length")), float(cap.get("radius")))))
+                    out += [(ent, shape) for shape in el.findall("geometry/*")]
         return out
 
     def pose(self, rec: rr.RecordingStream, q) -> None:
@@ -224,8 +229,8 @@ class Scene:
         self.rec.log("world/target", rr.Points3D(tgt, radii=TARGET_RADIUS, colors=[PALETTE.target],
                                                  labels=["target"] * len(tgt)))
         zone = tgt if geo.target_zone_radius else none
-        self.rec.log("world/target_zone", rr.Ellipsoids3D(centers=zone, half_sizes=[[geo.target_zone_radius] * 3] * len(zone),
-                                                          colors=[PALETTE.target_zone]))
+        self.rec.log("world/target_zone", rr.Ellipsoids3D(centers=zone, colors=[PALETTE.target_zone],
+                                                          half_sizes=[[geo.target_zone_radius] * 3] * len(zone)))
         self.rec.log("world/ee", rr.Points3D(ep.ee[i : i + 1] if ep.ee_ok[i] else none, radii=TIP_RADIUS,
                                              colors=[PALETTE.tip]))
         self.rec.log("world/ee_path", rr.LineStrips3D([ep.path_until(i)], colors=[PALETTE.tip],
