@@ -19,6 +19,7 @@ compilation fails (no C++ toolchain, say) the kernels warn once and stay eager.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import warnings
 from collections.abc import Callable
@@ -68,6 +69,10 @@ class StepKernels:
 
     def __init__(self, cfg: dict, table: tuple, *, compile: bool):
         self.compiled = compile
+        # Fresh term objects: rewards.terms reaches the declared terms through the module's own
+        # table, and torch.compile guards an object only under the first path it reached it by,
+        # so a table sharing them would be taken for any other table of the same length.
+        table = tuple(dataclasses.replace(t) for t in table)
         bound = {
             "plan": functools.partial(plan, cfg=cfg),
             "measure": functools.partial(measure, cfg=cfg),
