@@ -78,7 +78,7 @@ def scene_update_schema() -> dict:
     encode protobuf only (``SceneUpdate.get_schema().encoding == "protobuf"``), so with them the
     topic would no longer be JSON that the stock ``mcap`` reader hands to ``json.loads``, the
     package is a 19 MB native wheel, and building ~70 message objects a step costs more than the
-    string templates below. Without descriptions this is 6 KB per file instead of 50 KB.
+    string templates below. Without descriptions it is 11 KB per file instead of 50 KB.
     """
     vec3 = _obj("foxglove.Vector3", {k: _num() for k in "xyz"})
     quat = _obj("foxglove.Quaternion", {k: _num() for k in "xyzw"})
