@@ -19,6 +19,7 @@ compilation fails (no C++ toolchain, say) the kernels warn once and stay eager.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import warnings
 from collections.abc import Callable
@@ -57,16 +58,9 @@ def measure(q, target, obstacle_pos, *, cfg: dict):
 
 
 def reward(d_tar_before, d_tar, d_obs, success, collision, qdot, *, cfg: dict, table: tuple):
-    """The reward terms, ``beta``, ``R_t`` and ``reward`` of one step (a dict)."""
+    """Every reward term, ``beta`` and the totals (:func:`~dynarm.task.rewards.with_totals`) of one step (a dict)."""
     state = {"d_tar": d_tar, "d_obs": d_obs, "success": success, "collision": collision, "qdot": qdot}
-    return with_totals(rewards.terms(state, d_tar_before, cfg["reward"]), table)
-
-
-def with_totals(terms: dict, table: tuple) -> dict:
-    """``terms`` (the reward terms and ``beta``) plus ``R_t`` and their composition ``reward``."""
-    terms["R_t"] = terms["R_target"] + terms["R_avoid"] + terms["R_done"]
-    terms["reward"] = rewards.compose(table, terms, terms["beta"])
-    return terms
+    return rewards.with_totals(rewards.terms(state, d_tar_before, cfg["reward"]), table)
 
 
 class StepKernels:
@@ -75,6 +69,10 @@ class StepKernels:
 
     def __init__(self, cfg: dict, table: tuple, *, compile: bool):
         self.compiled = compile
+        # Fresh term objects: rewards.terms reaches the declared terms through the module's own
+        # table, and torch.compile guards an object only under the first path it reached it by,
+        # so a table sharing them would be taken for any other table of the same length.
+        table = tuple(dataclasses.replace(t) for t in table)
         bound = {
             "plan": functools.partial(plan, cfg=cfg),
             "measure": functools.partial(measure, cfg=cfg),
