@@ -37,6 +37,7 @@ from pydantic import AllowInfNan, BeforeValidator, ConfigDict, Strict, TypeAdapt
 from pydantic.dataclasses import dataclass
 from pydantic_core import PydanticCustomError, core_schema
 
+from dynarm.errors import ConfigError
 from dynarm.readings import READINGS
 from dynarm.variants import VARIANTS
 
@@ -48,10 +49,6 @@ TASKS_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parent
 # The version of the run-config layout that new runs write (``config_version``); :func:`migrate`
 # brings an older one to it.
 CONFIG_VERSION = 1
-
-
-class ConfigError(ValueError):
-    """A bad task name or parameter; the message is one line meant for the user."""
 
 
 def available_tasks() -> list[str]:

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import yaml
 
+from dynarm.errors import ConfigError
+
 READINGS_DIR = Path(__file__).resolve().parent / "conf" / "reading"
 READINGS = tuple(sorted(p.stem for p in READINGS_DIR.glob("*.yaml")))
 
@@ -27,8 +29,6 @@ def _read(name: str) -> dict:
 
 def task_overrides(name: str) -> dict:
     """The task parameters reading ``name`` sets (nested, as ``apply_overrides`` takes them)."""
-    from dynarm.config import ConfigError
-
     if name not in READINGS:
         raise ConfigError(f"unknown reading {name!r}; available: {', '.join(READINGS)}")
     return copy.deepcopy(_read(name))  # a copy: callers may change it

@@ -33,7 +33,7 @@ File format (the fields are those of ``dynarm.records``; ``docs/data.md`` lists 
 * Crash safety: :meth:`write_episode` writes the episode's steps and its summary and then
   closes the chunk (``Writer.flush()``) and flushes the file, so a ``kill -9`` loses only
   episodes not yet passed to it. Training metrics are batched until the next episode (or
-  :meth:`rotate` / :meth:`close`). A crashed file has no summary/footer; ``dynarm.tools.load``
+  :meth:`rotate` / :meth:`close`). A crashed file has no summary/footer; ``dynarm.tools.mcap_file``
   recovers it with ``mcap.stream_reader.StreamReader``. No fsync: this protects against a
   killed process, not against losing power.
 * Non-finite floats (NaN, ±inf) are written as JSON ``null`` (JSON has no NaN).
@@ -214,7 +214,7 @@ class RunRecorder:
         self._scene = None
         if scene:
             # Imported here: only a recorder that draws needs the arm's kinematics; readers of
-            # the topic names (tools.load, tools.datadoc) do not.
+            # the topic names (dynarm.tools.mcap_file, dynarm.tools.datadoc) do not.
             from dynarm import scene_msgs
 
             self._scene = scene_msgs.SceneBuilder(scene_msgs.scene_task_config(config, split))

@@ -2,8 +2,8 @@
 description), the step records built from the env's ``info``, and the episode summary.
 
 The field tables are the one description of the data: the MCAP JSON schemas
-(``dynarm.recording``), the loader's polars schema (``dynarm.tools.load``), ``docs/data.md``
-(``tools.datadoc``) and the algorithms' metric names are derived from them.
+(``dynarm.recording``), the loader's polars schema (``dynarm.tools.mcap_file``), ``docs/data.md``
+(``dynarm.tools.datadoc``) and the algorithms' metric names are derived from them.
 """
 
 from __future__ import annotations

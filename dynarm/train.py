@@ -141,7 +141,7 @@ def train(c: dict) -> dict:
         rundir.set_aside(sorted(mcap_dir.glob("train-*.mcap")), "restarted")  # resume=true before any checkpoint
         (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
         rundir.write_config(run_dir, c)
-        rundir.write_commit(run_dir)  # what tools.export records as the run's commit
+        rundir.write_commit(run_dir)  # what dynarm.tools.export records as the run's commit
     else:
         with rundir.reading(ckpt_path):
             agent.load_state_dict(state["agent"])

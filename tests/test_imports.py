@@ -15,13 +15,10 @@ import ast
 from pathlib import Path
 
 import networkx as nx  # (a dependency of torch)
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # (folder, the package it installs as)
 PACKAGES = ((ROOT / "dynarm", "dynarm"), (ROOT / "tools", "dynarm.tools"))
-# A cycle that another branch removes; on this one it may still be there.
-ELSEWHERE = frozenset({"dynarm.tools.replay", "dynarm.tools.rerun_loader"})
 
 
 def modules(packages=PACKAGES) -> dict[str, Path]:
@@ -92,13 +89,6 @@ def test_every_module_is_seen():
     assert {"dynarm.evaluate", "dynarm.cli", "dynarm.task.env", "dynarm.tools.load", "dynarm.tools.suite_table"} <= set(mods)
 
 
-def test_no_import_cycles_but_the_one_fixed_elsewhere():
-    found = cycles(graph())
-    assert [c for c in found if c != ELSEWHERE] == [], found
-
-
-@pytest.mark.xfail(strict=True, reason="tools/replay.py <-> tools/rerun_loader.py import each other; removed on the "
-                                        "branch that owns them (then this marker goes)")
 def test_no_import_cycles():
     assert cycles(graph()) == []
 

@@ -284,14 +284,14 @@ def test_rrd_verifies_with_rerun_cli(rrd):
 def test_default_episode_and_errors(run, tmp_path, capsys):
     path, n = replay.write_rrd(run, tmp_path / "t.rrd", split="train", progress=False)
     assert n == 4  # the last training episode, 4 steps
-    assert replay.main([str(run), "--episode", "99", "-q"]) == 1
+    assert replay.main([str(run), "--episode", "99", "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no eval episode 99" in err[0] and "0..1" in err[0]
-    assert replay.main([str(tmp_path / "missing"), "-q"]) == 1
+    assert replay.main([str(tmp_path / "missing"), "-q"]) == 2
     assert "no such run directory" in capsys.readouterr().err
     other = tmp_path / "other.mcap"
     _write_foreign_mcap(other)
-    assert replay.main([str(other)]) == 1
+    assert replay.main([str(other)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not an MCAP file written by dynarm" in err[0]
 

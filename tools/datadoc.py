@@ -22,7 +22,8 @@ from dynarm.recording import (
     scene_topic,
     step_topic,
 )
-from dynarm.scene_msgs import PATH_THICKNESS, SHOULDER_RADIUS, TARGET_RADIUS
+from dynarm.arm import SHOULDER_RADIUS
+from dynarm.scene_primitives import PATH_THICKNESS, TARGET_RADIUS
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "data.md"
 

@@ -27,7 +27,6 @@ from tqdm import tqdm
 
 from dynarm.recording import SPLITS
 from dynarm.rundir import problems
-from dynarm.scene_msgs import scene_task_config
 
 from .exported import EXPORT_FILES, EXPORT_REQUIRED, first_line, read_export_csv
 from .mcap_file import TABLES, LoadError, TruncatedMCAPWarning, polars_schema, read_mcap_file, tables_for
@@ -176,11 +175,3 @@ def _read_export(info: RunInfo, per_split: dict[str, list[str]]) -> tuple[list[t
                 tagged = tagged.with_columns(index.alias("file_index"))
             frames.append((table, tagged))
     return frames, errors, warns
-
-
-def scene_config(info: RunInfo, split: str) -> dict:
-    """:func:`dynarm.scene_msgs.scene_task_config` of a loaded run: the task config whose geometry
-    its ``split`` was recorded in. (Kept for tools/replay.py and tools/rerun_loader.py, which
-    import it, ``polars_schema`` and ``RunInfo`` from here; they go when those call
-    ``scene_task_config(info.config, split)`` and import from ``runs``/``mcap_file``.)"""
-    return scene_task_config(info.config, split)

@@ -15,7 +15,6 @@ Errors are one line and exit status 1 (2 for a broken run directory, as in every
 
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import subprocess
@@ -26,20 +25,14 @@ import polars as pl
 import rerun as rr
 import torch
 
-from dynarm.rundir import RunDirError, check_files
-from .load import load, scene_config
+from dynarm import cli
+from dynarm.rundir import check_files
+from dynarm.scene_msgs import scene_task_config
+from .load import load
 from .rerun_loader import dynarm_files, log_files, run_name
 from .rerun_scene import Scene, blueprint
 
 APP_ID = "dynarm_replay"
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line (and exit status 1), like every other error."""
-
-    def error(self, message: str):
-        print(f"error: {message} (see --help)", file=sys.stderr)
-        raise SystemExit(1)
 
 
 class ReplayError(Exception):
@@ -103,7 +96,7 @@ def write_rrd(run: Path, out: Path | None = None, *, episode: int | None = None,
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     rec.save(tmp, default_blueprint=blueprint())
     try:
-        n = Scene(rec, scene_config(info, split), single=True).log_table(s, summary, title)
+        n = Scene(rec, scene_task_config(info.config, split), single=True).log_table(s, summary, title)
         rec.flush()
         rec.disconnect()  # closes the file sink: the footer is written
     except BaseException:
@@ -150,9 +143,14 @@ def _rerun_exe() -> str:
     return exe
 
 
+def _interrupted_serving() -> int:
+    return 0  # Ctrl-C is how a --serve session ends
+
+
+@cli.entry_point(bad_input=(ReplayError,))
 def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
-    ap = OneLineParser(prog="python -m dynarm.tools.replay", description=__doc__.split("\n\n")[0])
+    ap = cli.OneLineParser(prog="python -m dynarm.tools.replay", description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path, help="run directory, or one of its MCAP files (then: all its episodes)")
     ap.add_argument("--episode", type=int, default=None,
                     help="episode id (train) or trial index (eval); default: eval -> first, train -> last")
@@ -165,34 +163,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=9090, help="web viewer port for --serve (default 9090)")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
-    try:
-        if args.run.is_file():
-            path, n = write_mcap_rrd(args.run, args.out, episode=args.episode)
-            print(f"wrote {path} ({n} episode{'s' if n != 1 else ''}); open it with: rerun {path}")
-        else:
-            if args.run.is_dir():
-                check_files(args.run)  # a broken config.yaml or checkpoint: exit status 2, as everywhere
-            path, n = write_rrd(args.run, args.out, episode=args.episode, split=args.split, env=args.env,
-                                progress=not args.quiet)
-            print(f"wrote {path} ({n} steps); open it with: rerun {path}")
-        if args.spawn:
-            subprocess.Popen([_rerun_exe(), str(path)], start_new_session=True)
-        elif args.serve:
-            print(f"serving a web viewer on port {args.port}: open the URL rerun prints below (Ctrl-C stops)", flush=True)
+    if args.run.is_file():
+        path, n = write_mcap_rrd(args.run, args.out, episode=args.episode)
+        print(f"wrote {path} ({n} episode{'s' if n != 1 else ''}); open it with: rerun {path}")
+    else:
+        if args.run.is_dir():
+            check_files(args.run)  # a broken config.yaml or checkpoint: one line, exit status 2
+        path, n = write_rrd(args.run, args.out, episode=args.episode, split=args.split, env=args.env,
+                            progress=not args.quiet)
+        print(f"wrote {path} ({n} steps); open it with: rerun {path}")
+    if args.spawn:
+        subprocess.Popen([_rerun_exe(), str(path)], start_new_session=True)
+    elif args.serve:
+        print(f"serving a web viewer on port {args.port}: open the URL rerun prints below (Ctrl-C stops)", flush=True)
+        try:
             subprocess.run([_rerun_exe(), "--serve-web", "--web-viewer-port", str(args.port), str(path)], check=True)
-    except KeyboardInterrupt:
-        return 0 if args.serve else 1
-    except RunDirError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except ReplayError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    except Exception as e:  # one line, not a traceback
-        if os.environ.get("DYNARM_DEBUG"):
-            raise
-        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
-        return 1
+        except KeyboardInterrupt:
+            return _interrupted_serving()
     return 0
 
 

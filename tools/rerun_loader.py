@@ -37,7 +37,9 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
 from dynarm.recording import SCHEMA_NAMES
-from .load import RunInfo, polars_schema, scene_config
+from dynarm.scene_msgs import scene_task_config
+from .mcap_file import polars_schema
+from .runs import RunInfo
 from .rerun_scene import Scene, blueprint
 
 APP_ID = "dynarm"
@@ -146,7 +148,7 @@ def read_recording(path: Path) -> tuple[dict, dict[str, dict[str, pl.DataFrame]]
                     pl.DataFrame(schema=polars_schema(kind, arrays=False))
             except Exception as e:
                 raise LoaderError(f"{path}: cannot decode {split} {kind} ({type(e).__name__}: {e})") from None
-            # Fixed-shape arrays (q, obstacle_pos, ...) as polars arrays, as tools.load has them.
+            # Fixed-shape arrays (q, obstacle_pos, ...) as polars arrays, as dynarm.tools.mcap_file has them.
             tables[kind] = df.with_columns(pl.col(n).cast(dt) for n, dt in polars_schema(kind).items()
                                            if isinstance(dt, pl.Array))
         if not footer:  # steps of an episode whose summary did not make it: leave them out
@@ -163,7 +165,7 @@ def _scene(config: dict, split: str, path: Path) -> dict:
     ev = config.get("eval") if isinstance(config.get("eval"), dict) else {}
     info = RunInfo(name=path.stem, path=path, config=config, task=task.get("name"), algo=None, variant=None,
                    seed=None, episodes=None, dt=None, eval_task=ev.get("task") or task.get("name"))
-    return scene_config(info, split)
+    return scene_task_config(info.config, split)
 
 
 def run_name(path: Path) -> str:

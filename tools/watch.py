@@ -1,7 +1,7 @@
 """``dynarm-watch RUN|policy.pt [--set NAME] [--trials K] (--spawn | --serve | --save FILE)`` — a
 trained policy rolled out on evaluation scenarios, each step streamed to Rerun as it happens.
 
-The scene and its entities are the replay's (:class:`dynarm.tools.replay.Scene`,
+The scene and its entities are the replay's (:class:`dynarm.tools.rerun_scene.Scene`,
 docs/rerun.md); trials follow one another on the ``step`` and ``sim_time`` timelines. The
 env is built as the evaluator builds it (:mod:`dynarm.evaluate`): the run's evaluation
 task (``eval.task_config``), deterministic actions, guidance rate 1 (the policy alone).
@@ -29,7 +29,7 @@ import torch
 
 from dynarm import cli, rundir
 from dynarm.config import ConfigError
-from .replay import Scene, blueprint
+from .rerun_scene import Scene, blueprint
 
 APP_ID = "dynarm_watch"
 
