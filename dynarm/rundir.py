@@ -204,14 +204,24 @@ def save_checkpoint(path: Path, identity: str, **state) -> None:
     _atomic(path, lambda tmp: torch.save(dict(format=CHECKPOINT_FORMAT, config_identity=identity, **state), tmp))
 
 
-def load_checkpoint(path: Path, identity: str) -> dict:
+def run_identities(run_dir: Path, c: dict) -> frozenset[str]:
+    """The config identities a checkpoint of the run in ``run_dir`` with config ``c`` may carry:
+    ``c``'s, and that of its ``config.yaml`` as written — a run recorded before a later option
+    was added (and migrated to ``c``, the same training) carries the latter."""
+    return frozenset({config_identity(c), config_identity(read_config(run_dir, filled=False))})
+
+
+def load_checkpoint(path: Path, identity: str | frozenset[str]) -> dict:
+    """The checkpoint at ``path``, checked: its format, its keys, and that its config identity is
+    ``identity`` (or one of them)."""
+    identities = {identity} if isinstance(identity, str) else set(identity)
     state = _torch_load(path)
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         got = state.get("format") if isinstance(state, dict) else type(state).__name__
         raise RunDirError(f"checkpoint {path} has format {got!r}, expected {CHECKPOINT_FORMAT}")
-    if state.get("config_identity") != identity:
+    if state.get("config_identity") not in identities:
         raise RunDirError(f"checkpoint {path} is from a different config "
-                          f"(identity {state.get('config_identity')} != {identity})")
+                          f"(identity {state.get('config_identity')} != {' or '.join(sorted(identities))})")
     missing = [k for k in CHECKPOINT_KEYS if k not in state]
     if missing:
         raise RunDirError(f"checkpoint {path} lacks {', '.join(missing)}")
@@ -234,7 +244,7 @@ def load_agent(run_dir: Path, c: dict, obs_dim: int, device: torch.device):
         state = _torch_load(path)
     elif (ckpt / "latest.pt").exists():
         path = ckpt / "latest.pt"
-        state = load_checkpoint(path, config_identity(c))["agent"]
+        state = load_checkpoint(path, run_identities(run_dir, c))["agent"]
     elif (Path(run_dir) / POLICY_FILE).exists():
         return load_policy(Path(run_dir) / POLICY_FILE, device=device)
     else:

@@ -84,7 +84,7 @@ def open_run(c: dict) -> dict | None:
     rundir.check_files(run_dir)
     _check_same_config(run_dir, c)
     ckpt = run_dir / "checkpoints" / "latest.pt"
-    return rundir.load_checkpoint(ckpt, rundir.config_identity(c)) if ckpt.exists() else None
+    return rundir.load_checkpoint(ckpt, rundir.run_identities(run_dir, c)) if ckpt.exists() else None
 
 
 def finished(c: dict) -> bool:
