@@ -4,7 +4,7 @@
 
     python -m dynarm.bench baselines [--trials 500]
 
-    python -m dynarm.bench updates [--threads 1 2] [--seconds 2] [--rounds 5]
+    python -m dynarm.bench updates [--threads 1 2] [--rounds 10] [--calls 20] [--env]
 
     python -m dynarm.bench train [--task DynArmEnv2] [--episodes 200] [--threads 1]
 
@@ -18,10 +18,14 @@ ManiSkill's own ``Empty-v1`` (its default robot, random actions) in the same pro
 and their ratio. With ``--backend physx_cuda --num-envs N`` both run batched on the GPU
 and the figures are env-steps/s (N envs per step).
 
-``updates``: dynarm's SAC and DDPG update steps (buffer sample included) next to plain
-reference loops written below in CleanRL's style (two separate critic MLPs, autograd,
-``torch.optim.Adam``, a Python Polyak loop; 12-dim obs, 6-dim action, 256x256, batch 256),
-in the same process and thread count, in alternating rounds: updates/s and the ratio.
+``updates``: dynarm's SAC and DDPG updates (buffer sample included; 12-dim obs, 6-dim action,
+256x256, batch 256; DDPG with one critic) on the same stacked networks, fused Adam and
+target update, their gradients computed three ways: the hand-written backward, autograd,
+and autograd with the losses ``torch.compile``d; beside them a plain reference loop
+written below in CleanRL's style (two separate critic MLPs, autograd, ``torch.optim.Adam``,
+a Python Polyak loop). All in one process and thread count, in alternating rounds:
+the median milliseconds per update and the ratios, as a markdown table. ``--env`` adds a
+step of a SAC training loop on DynArmEnv2 (act, env step, store, update), end to end.
 
 ``train``: a short improved-SAC run of the trainer at its defaults (updates_per_step 1,
 step math compiled), twice — recording every step to MCAP, and not recording — with
@@ -261,44 +265,110 @@ def _random_data(n: int = 100_000):
             torch.randn(n, OBS, generator=g), (torch.rand(n, generator=g) < 0.02).float())
 
 
-def _ours(name: str, hp: dict | None = None):
-    from dynarm.algos import ReplayBuffer, make_algo
+PATHS = ("hand", "autograd", "compiled")  # the ways an agent's update can compute its gradients
 
-    agent = make_algo(name, OBS, ACT, hp or {}, "cpu", seed=0)
+
+def _agent(name: str, obs_dim: int, hp: dict, path: str):
+    """A dynarm agent and its update by ``path``: the hand-written backward, autograd, or
+    autograd with the losses (forward passes and loss math; Adam and the target update stay
+    eager) ``torch.compile``d, their backward generated with them."""
+    import torch._dynamo
+
+    from dynarm.algos import make_algo
+
+    agent = make_algo(name, obs_dim, ACT, hp, "cpu", seed=0)
+    if path == "compiled":
+        torch._dynamo.config.recompile_limit = 64  # a graph per agent, loss and input shape
+        agent.critic_loss, agent.actor_loss = torch.compile(agent.critic_loss), torch.compile(agent.actor_loss)
+    return agent, (agent.update if path == "hand" else agent.update_autograd)
+
+
+def _ours(name: str, hp: dict, path: str):
+    """One update of a dynarm agent by ``path`` on random data, buffer sample included."""
+    from dynarm.algos import ReplayBuffer
+
+    update = _agent(name, OBS, hp, path)[1]
     buffer = ReplayBuffer(100_000, OBS, ACT)
     buffer.add(*_random_data())
     gen = torch.Generator().manual_seed(1)
-    return lambda: agent.update(buffer.sample(BATCH, gen))
+    return lambda: update(buffer.sample(BATCH, gen))
 
 
-def bench_updates(threads: list[int], seconds: float, rounds: int) -> list[dict]:
-    """Updates/s of ours and the reference per algorithm and thread count: alternating
-    rounds of ``seconds`` each, medians."""
+def _training_step(path: str):
+    """One step of a training loop on DynArmEnv2 (SAC acts, the env steps, the buffer stores,
+    one update by ``path``): what the trainer does per env step."""
+    from dynarm.algos import ReplayBuffer
+    from dynarm.task import make_env
+
+    env = make_env("DynArmEnv2")
+    agent, update = _agent("sac", env.obs_dim, {}, path)
+    buffer, gen = ReplayBuffer(100_000, env.obs_dim, ACT), torch.Generator().manual_seed(1)
+    state = {"obs": env.reset(seed=0)[0]}
+
+    def step():
+        obs = state["obs"]
+        action = agent.act(obs)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        buffer.add(obs, action, reward, next_obs, terminated)
+        done = terminated | truncated
+        state["obs"] = env.reset()[0] if done.any() else next_obs
+        if len(buffer) >= BATCH:
+            update(buffer.sample(BATCH, gen))
+
+    for _ in range(BATCH):  # fill the buffer enough to sample
+        step()
+    return step
+
+
+def interleaved_ms(fns: dict, rounds: int, calls: int) -> dict[str, float]:
+    """Median milliseconds per call of each of ``fns``, timed in alternating rounds of
+    ``calls`` calls each: on a busy machine the load slows all of them alike."""
     import statistics
 
-    out = []
+    for f in fns.values():
+        for _ in range(20):  # warm-up: buffers, and compilation
+            f()
+    ms: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                f()
+            ms[k].append((time.perf_counter() - t0) / calls * 1e3)
+    return {k: statistics.median(v) for k, v in ms.items()}
+
+
+def bench_updates(threads: list[int], rounds: int, calls: int, env: bool) -> list[dict]:
+    """Milliseconds per update of each path (and of the CleanRL-style reference where it
+    computes the same thing), per algorithm, critic LayerNorm and thread count; with ``env``,
+    also per step of a training loop."""
+    rows = []
     for t in threads:
         torch.set_num_threads(t)
         for algo, reference in (("SAC", _reference_sac), ("DDPG", _reference_ddpg)):
-            # like for like: the references have one critic per Q (DDPG's default has two)
+            # like for like: the reference has one critic per Q (DDPG's default has two)
             single = {"twin_critics": False} if algo == "DDPG" else {}
-            fns = {"reference": reference(), "dynarm": _ours(algo.lower(), single),
-                   "layer_norm": _ours(algo.lower(), {**single, "critic_layer_norm": True})}
-            for f in fns.values():
-                for _ in range(20):  # warm-up
-                    f()
-            rates: dict[str, list[float]] = {k: [] for k in fns}
-            for _ in range(rounds):
-                for k, f in fns.items():
-                    n, t0 = 0, time.perf_counter()
-                    while time.perf_counter() - t0 < seconds:
-                        f()
-                        n += 1
-                    rates[k].append(n / (time.perf_counter() - t0))
-            med = {k: statistics.median(v) for k, v in rates.items()}
-            out.append(dict(algo=algo, threads=t, reference=med["reference"], dynarm=med["dynarm"],
-                            ratio=med["dynarm"] / med["reference"], layer_norm=med["layer_norm"]))
-    return out
+            for layer_norm in (False, True):
+                fns = {path: _ours(algo.lower(), {**single, "critic_layer_norm": layer_norm}, path) for path in PATHS}
+                if not layer_norm:
+                    fns["reference"] = reference()
+                rows.append(dict(what=algo + (" + critic_layer_norm" if layer_norm else ""), threads=t,
+                                 **interleaved_ms(fns, rounds, calls)))
+        if env:
+            rows.append(dict(what="SAC training step (DynArmEnv2)", threads=t,
+                             **interleaved_ms({path: _training_step(path) for path in PATHS}, rounds, calls)))
+    return rows
+
+
+def print_updates(rows: list[dict]) -> None:
+    """The table of bench_updates, in markdown."""
+    print("| ms per call (median) | threads | " + " | ".join(PATHS) + " | autograd / hand | compiled / hand"
+          " | CleanRL-style reference |")
+    print("|---|---|" + "---|" * (len(PATHS) + 3))
+    for r in rows:
+        ref = f"{r['reference']:.2f}" if "reference" in r else "—"
+        print(f"| {r['what']} | {r['threads']} | " + " | ".join(f"{r[p]:.2f}" for p in PATHS)
+              + f" | **{r['autograd'] / r['hand']:.3f}** | {r['compiled'] / r['hand']:.3f} | {ref} |")
 
 
 def products_floor_ms(threads: int, reps: int = 200) -> float:
@@ -363,10 +433,11 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--num-envs", type=int, default=1)
     e.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest for one env)")
     e.add_argument("--profile", action="store_true", help="also profile DynArmEnv2's step (cProfile, top functions by cumulative time)")
-    u = sub.add_parser("updates", help="SAC and DDPG update steps next to plain CleanRL-style loops")
+    u = sub.add_parser("updates", help="SAC and DDPG updates: hand-written backward, autograd, compiled, reference")
     u.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    u.add_argument("--seconds", type=float, default=2.0, help="length of one timing round")
-    u.add_argument("--rounds", type=int, default=5)
+    u.add_argument("--rounds", type=int, default=10, help="alternating timing rounds (the median is reported)")
+    u.add_argument("--calls", type=int, default=20, help="updates per variant in one round")
+    u.add_argument("--env", action="store_true", help="also time a step of a SAC training loop on DynArmEnv2")
     t = sub.add_parser("train", help="a short training run: env steps/s, updates/s, recording cost, projection")
     t.add_argument("--task", default="DynArmEnv2", choices=["DynArmEnv1", "DynArmEnv2"])
     t.add_argument("--episodes", type=int, default=200)
@@ -376,12 +447,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--trials", type=int, default=500)
     a = p.parse_args(argv)
     if a.what == "updates":
-        print(f"{'algo':<5} {'threads':>7} {'reference upd/s':>15} {'dynarm upd/s':>12} {'ratio':>6} "
-              f"{'critic_layer_norm upd/s':>23} {'its time x':>10}")
-        for r in bench_updates(a.threads, a.seconds, a.rounds):
-            print(f"{r['algo']:<5} {r['threads']:>7} {r['reference']:>15.1f} {r['dynarm']:>12.1f} {r['ratio']:>6.2f} "
-                  f"{r['layer_norm']:>23.1f} {r['dynarm'] / r['layer_norm']:>10.2f}")
-        print("(target: SAC ratio >= 2 at 1 and 2 threads)")
+        print_updates(bench_updates(a.threads, a.rounds, a.calls, a.env))
         for t in a.threads:
             ms = products_floor_ms(t)
             print(f"floor, {t} thread(s): {SAC_PRODUCTS} products {HIDDEN}x{HIDDEN}x{BATCH} alone take "

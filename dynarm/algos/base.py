@@ -62,6 +62,21 @@ def adam(params, lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
+def step(opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    """One step of ``opt`` down ``loss``'s gradient, computed by autograd for the optimizer's
+    parameters only (the actor's loss computes none for the critics' weights)."""
+    params = opt.param_groups[0]["params"]
+    for p, grad in zip(params, torch.autograd.grad(loss, params)):
+        p.grad = grad
+    opt.step()
+
+
+@torch.no_grad()
+def polyak(target: nn.Module, net: nn.Module, tau: float) -> None:
+    """The target network follows ``net``: tp <- tp + tau (p - tp), all parameters in one op."""
+    torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), tau)
+
+
 def frozen_copy(net: nn.Module) -> nn.Module:
     """A target network: a copy that takes no gradients (it follows by Polyak averaging)."""
     target = copy.deepcopy(net)

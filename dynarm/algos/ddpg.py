@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .base import Agent, adam, frozen_copy, normalise_config
+from .base import Agent, adam, frozen_copy, normalise_config, polyak, step
 from .nets import EnsembleMLP
 
 
@@ -120,3 +120,33 @@ class DDPG(Agent):
             for net, target_net in ((self.actor, self.actor_target), (self.q, self.q_target)):
                 torch._foreach_lerp_(list(target_net.parameters()), list(net.parameters()), cfg.tau)
         self.num_updates += 1
+
+    def update_autograd(self, batch: dict[str, torch.Tensor]) -> None:
+        """One critic step (and, every policy_frequency-th call, one actor step and a target
+        update). Metrics accumulate (see ``metrics``)."""
+        critic_loss, q = self.critic_loss(batch)
+        step(self.q_opt, critic_loss)
+        self.record_metrics(critic_loss=critic_loss, q_mean=q.mean())
+        if self.num_updates % self.cfg.policy_frequency == 0:  # targets right after (CleanRL / TD3 order)
+            actor_loss = self.actor_loss(batch["obs"])
+            step(self.actor_opt, actor_loss)
+            self.record_metrics(actor_loss=actor_loss)
+            polyak(self.actor_target, self.actor, self.cfg.tau)
+            polyak(self.q_target, self.q, self.cfg.tau)
+        self.num_updates += 1
+
+    def critic_loss(self, batch: dict[str, torch.Tensor]):
+        """The sum of each critic's mse to the Bellman target of the target nets (bootstrapped
+        unless the episode truly ended), and the critics' values (critics, B)."""
+        obs, action, next_obs = batch["obs"], batch["action"], batch["next_obs"]
+        with torch.no_grad():
+            next_action = torch.tanh(self.actor_target(next_obs)[0])
+            # clipped double Q with twin critics: the smaller (with one critic, its own value)
+            q_next = self.q_target(torch.cat([next_obs, next_action], -1))[:, :, 0].amin(0)
+            target = batch["reward"] + (1.0 - batch["terminated"].float()) * self.cfg.gamma * q_next
+        q = self.q(torch.cat([obs, action], -1))[:, :, 0]
+        return (q - target).pow(2).mean(1).sum(), q.detach()
+
+    def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
+        """-Q1(s, mu(s)): the actor ascends the first critic (TD3's rule with twin critics)."""
+        return -self.q(torch.cat([obs, torch.tanh(self.actor(obs)[0])], -1))[0].mean()

@@ -78,7 +78,7 @@ class EnsembleMLP(nn.Module):
                 if self.layer_norm:
                     h = torch.addcmul(self.norm_biases[i], F.layer_norm(h, h.shape[-1:], eps=LN_EPS),
                                       self.norm_weights[i])
-                h = torch.relu(h)
+                h = h.relu_()  # in place: its input is no longer needed, by the backward either
         return h
 
     def _buffer(self, key, shape, like: torch.Tensor) -> torch.Tensor:

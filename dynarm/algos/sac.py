@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from .base import Agent, adam, frozen_copy, normalise_config
+from .base import Agent, adam, frozen_copy, normalise_config, polyak, step
 from .nets import EnsembleMLP
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -166,6 +166,48 @@ class SAC(Agent):
         # --- target critics: Polyak averaging every update, tp <- tp + tau (p - tp)
         torch._foreach_lerp_(list(self.q_target.parameters()), list(self.q.parameters()), cfg.tau)
         self.num_updates += 1
+
+    def update_autograd(self, batch: dict[str, torch.Tensor]) -> None:
+        """One gradient step on the critics (and, every policy_frequency-th call, on the
+        actor and alpha), then the target critics. Metrics accumulate (see ``metrics``)."""
+        B, A = batch["obs"].shape[0], self.act_dim
+        alpha = self.log_alpha.detach().exp()  # the alpha used in this step's losses
+        actor_step = self.num_updates % self.cfg.policy_frequency == 0
+        eps_next = torch.randn(B, A, generator=self.generator, device=self.device)
+        eps = torch.randn(B, A, generator=self.generator, device=self.device) if actor_step else None
+
+        critic_loss, q = self.critic_loss(batch, eps_next, alpha)
+        step(self.q_opt, critic_loss)
+        self.record_metrics(critic_loss=critic_loss, alpha=alpha, q_mean=q.mean())
+        if actor_step:  # against the updated critics, as CleanRL's update
+            actor_loss, log_pi = self.actor_loss(batch["obs"], eps, alpha)
+            step(self.actor_opt, actor_loss)
+            self.record_metrics(actor_loss=actor_loss, entropy=-log_pi.mean())
+            if self.alpha_opt is not None:
+                alpha_loss = -(self.log_alpha.exp() * (log_pi + self.target_entropy)).mean()
+                step(self.alpha_opt, alpha_loss)
+                self.record_metrics(alpha_loss=alpha_loss)
+        polyak(self.q_target, self.q, self.cfg.tau)  # every update
+        self.num_updates += 1
+
+    def critic_loss(self, batch: dict[str, torch.Tensor], eps_next: torch.Tensor, alpha: torch.Tensor):
+        """mse(Q1, y) + mse(Q2, y) for the soft Bellman target y, bootstrapped unless the
+        episode truly ended, and the critics' values (2, B)."""
+        obs, action, next_obs = batch["obs"], batch["action"], batch["next_obs"]
+        with torch.no_grad():
+            next_action, next_log_pi = squashed_gaussian(self.actor(next_obs)[0], eps_next)[:2]
+            q_next = self.q_target(torch.cat([next_obs, next_action], -1)).squeeze(-1).amin(0)
+            not_done = 1.0 - batch["terminated"].float()
+            target = batch["reward"] + not_done * self.cfg.gamma * (q_next - alpha * next_log_pi)
+        q = self.q(torch.cat([obs, action], -1)).squeeze(-1)
+        return (q - target).pow(2).mean(1).sum(), q.detach()
+
+    def actor_loss(self, obs: torch.Tensor, eps: torch.Tensor, alpha: torch.Tensor):
+        """E[alpha log pi(a|s) - min(Q1, Q2)(s, a)], a = the actor's sample with noise ``eps``;
+        and log pi (no gradient)."""
+        pi, log_pi = squashed_gaussian(self.actor(obs)[0], eps)[:2]
+        q_pi = self.q(torch.cat([obs, pi], -1)).squeeze(-1).min(0).values
+        return (alpha * log_pi - q_pi).mean(), log_pi.detach()
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "log_alpha": self.log_alpha.detach().clone(),
