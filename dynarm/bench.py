@@ -4,7 +4,7 @@
 
     python -m dynarm.bench baselines [--trials 500]
 
-    python -m dynarm.bench updates [--threads 1 2] [--rounds 10] [--calls 20] [--env]
+    python -m dynarm.bench updates [--threads 1 2] [--rounds 10] [--calls 20] [--env] [--cpu-time]
 
     python -m dynarm.bench train [--task DynArmEnv2] [--episodes 200] [--threads 1]
 
@@ -320,9 +320,9 @@ def _training_step(path: str):
     return step
 
 
-def interleaved_ms(fns: dict, rounds: int, calls: int) -> dict[str, float]:
-    """Median milliseconds per call of each of ``fns``, timed in alternating rounds of
-    ``calls`` calls each: on a busy machine the load slows all of them alike."""
+def interleaved_ms(fns: dict, rounds: int, calls: int, clock=time.perf_counter) -> dict[str, float]:
+    """Median milliseconds per call of each of ``fns`` by ``clock``, timed in alternating
+    rounds of ``calls`` calls each: on a busy machine the load slows all of them alike."""
     import statistics
 
     for f in fns.values():
@@ -331,14 +331,14 @@ def interleaved_ms(fns: dict, rounds: int, calls: int) -> dict[str, float]:
     ms: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(rounds):
         for k, f in fns.items():
-            t0 = time.perf_counter()
+            t0 = clock()
             for _ in range(calls):
                 f()
-            ms[k].append((time.perf_counter() - t0) / calls * 1e3)
+            ms[k].append((clock() - t0) / calls * 1e3)
     return {k: statistics.median(v) for k, v in ms.items()}
 
 
-def bench_updates(threads: list[int], rounds: int, calls: int, env: bool) -> list[dict]:
+def bench_updates(threads: list[int], rounds: int, calls: int, env: bool, clock=time.perf_counter) -> list[dict]:
     """Milliseconds per update of each path (and of the CleanRL-style reference where it
     computes the same thing), per algorithm, critic LayerNorm and thread count; with ``env``,
     also per step of a training loop."""
@@ -353,10 +353,10 @@ def bench_updates(threads: list[int], rounds: int, calls: int, env: bool) -> lis
                 if not layer_norm:
                     fns["reference"] = reference()
                 rows.append(dict(what=algo + (" + critic_layer_norm" if layer_norm else ""), threads=t,
-                                 **interleaved_ms(fns, rounds, calls)))
+                                 **interleaved_ms(fns, rounds, calls, clock)))
         if env:
             rows.append(dict(what="SAC training step (DynArmEnv2)", threads=t,
-                             **interleaved_ms({path: _training_step(path) for path in PATHS}, rounds, calls)))
+                             **interleaved_ms({path: _training_step(path) for path in PATHS}, rounds, calls, clock)))
     return rows
 
 
@@ -438,6 +438,8 @@ def main(argv: list[str] | None = None) -> int:
     u.add_argument("--rounds", type=int, default=10, help="alternating timing rounds (the median is reported)")
     u.add_argument("--calls", type=int, default=20, help="updates per variant in one round")
     u.add_argument("--env", action="store_true", help="also time a step of a SAC training loop on DynArmEnv2")
+    u.add_argument("--cpu-time", action="store_true", help="time by the process's CPU time, not the wall clock: "
+                   "steadier where other processes load the CPUs (with threads > 1 it adds up every thread's time)")
     t = sub.add_parser("train", help="a short training run: env steps/s, updates/s, recording cost, projection")
     t.add_argument("--task", default="DynArmEnv2", choices=["DynArmEnv1", "DynArmEnv2"])
     t.add_argument("--episodes", type=int, default=200)
@@ -447,7 +449,8 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--trials", type=int, default=500)
     a = p.parse_args(argv)
     if a.what == "updates":
-        print_updates(bench_updates(a.threads, a.rounds, a.calls, a.env))
+        print_updates(bench_updates(a.threads, a.rounds, a.calls, a.env,
+                                    time.process_time if a.cpu_time else time.perf_counter))
         for t in a.threads:
             ms = products_floor_ms(t)
             print(f"floor, {t} thread(s): {SAC_PRODUCTS} products {HIDDEN}x{HIDDEN}x{BATCH} alone take "
