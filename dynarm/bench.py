@@ -19,13 +19,12 @@ and their ratio. With ``--backend physx_cuda --num-envs N`` both run batched on 
 and the figures are env-steps/s (N envs per step).
 
 ``updates``: dynarm's SAC and DDPG updates (buffer sample included; 12-dim obs, 6-dim action,
-256x256, batch 256; DDPG with one critic) on the same stacked networks, fused Adam and
-target update, their gradients computed three ways: the hand-written backward, autograd,
-and autograd with the losses ``torch.compile``d; beside them a plain reference loop
-written below in CleanRL's style (two separate critic MLPs, autograd, ``torch.optim.Adam``,
-a Python Polyak loop). All in one process and thread count, in alternating rounds:
-the median milliseconds per update and the ratios, as a markdown table. ``--env`` adds a
-step of a SAC training loop on DynArmEnv2 (act, env step, store, update), end to end.
+256x256, batch 256; DDPG with one critic), as they are (autograd) and with their losses
+``torch.compile``d, beside a plain reference loop written below in CleanRL's style (two
+separate critic MLPs, ``torch.optim.Adam``, a Python Polyak loop). All in one process and
+thread count, in alternating rounds: the median milliseconds per update and the ratios, as
+a markdown table. ``--env`` adds a step of a SAC training loop on DynArmEnv2 (act, env step,
+store, update), end to end.
 
 ``train``: a short improved-SAC run of the trainer at its defaults (updates_per_step 1,
 step math compiled), twice — recording every step to MCAP, and not recording — with
@@ -265,13 +264,13 @@ def _random_data(n: int = 100_000):
             torch.randn(n, OBS, generator=g), (torch.rand(n, generator=g) < 0.02).float())
 
 
-PATHS = ("hand", "autograd", "compiled")  # the ways an agent's update can compute its gradients
+PATHS = ("autograd", "compiled")  # the agent's update as it is, and with its losses compiled
 
 
 def _agent(name: str, obs_dim: int, hp: dict, path: str):
-    """A dynarm agent and its update by ``path``: the hand-written backward, autograd, or
-    autograd with the losses (forward passes and loss math; Adam and the target update stay
-    eager) ``torch.compile``d, their backward generated with them."""
+    """A dynarm agent and its update by ``path``: as it is (autograd), or with its losses
+    (forward passes and loss math; Adam and the target update stay eager) ``torch.compile``d,
+    their backward generated with them."""
     import torch._dynamo
 
     from dynarm.algos import make_algo
@@ -280,7 +279,7 @@ def _agent(name: str, obs_dim: int, hp: dict, path: str):
     if path == "compiled":
         torch._dynamo.config.recompile_limit = 64  # a graph per agent, loss and input shape
         agent.critic_loss, agent.actor_loss = torch.compile(agent.critic_loss), torch.compile(agent.actor_loss)
-    return agent, (agent.update if path == "hand" else agent.update_autograd)
+    return agent, agent.update
 
 
 def _ours(name: str, hp: dict, path: str):
@@ -362,13 +361,13 @@ def bench_updates(threads: list[int], rounds: int, calls: int, env: bool, clock=
 
 def print_updates(rows: list[dict]) -> None:
     """The table of bench_updates, in markdown."""
-    print("| ms per call (median) | threads | " + " | ".join(PATHS) + " | autograd / hand | compiled / hand"
-          " | CleanRL-style reference |")
-    print("|---|---|" + "---|" * (len(PATHS) + 3))
+    print("| ms per call (median) | threads | autograd | compiled | compiled / autograd | CleanRL-style reference"
+          " | reference / autograd |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        ref = f"{r['reference']:.2f}" if "reference" in r else "—"
-        print(f"| {r['what']} | {r['threads']} | " + " | ".join(f"{r[p]:.2f}" for p in PATHS)
-              + f" | **{r['autograd'] / r['hand']:.3f}** | {r['compiled'] / r['hand']:.3f} | {ref} |")
+        ref = f"{r['reference']:.2f} | **{r['reference'] / r['autograd']:.2f}**" if "reference" in r else "— | —"
+        print(f"| {r['what']} | {r['threads']} | {r['autograd']:.2f} | {r['compiled']:.2f} "
+              f"| {r['compiled'] / r['autograd']:.3f} | {ref} |")
 
 
 def products_floor_ms(threads: int, reps: int = 200) -> float:
@@ -433,7 +432,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--num-envs", type=int, default=1)
     e.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is fastest for one env)")
     e.add_argument("--profile", action="store_true", help="also profile DynArmEnv2's step (cProfile, top functions by cumulative time)")
-    u = sub.add_parser("updates", help="SAC and DDPG updates: hand-written backward, autograd, compiled, reference")
+    u = sub.add_parser("updates", help="SAC and DDPG updates, eager and compiled, next to plain CleanRL-style loops")
     u.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     u.add_argument("--rounds", type=int, default=10, help="alternating timing rounds (the median is reported)")
     u.add_argument("--calls", type=int, default=20, help="updates per variant in one round")

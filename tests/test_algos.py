@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import fields
+from pathlib import Path
 
 import pytest
 import torch
@@ -338,7 +340,7 @@ def test_sac_critic_target_bootstraps_on_terminated_only():
     g.set_state(algo.generator.get_state())
     with torch.no_grad():
         eps = torch.randn(2, 1, generator=g)
-        _, next_log_pi, _ = squashed_gaussian(algo.actor(batch["next_obs"])[0], eps)
+        _, next_log_pi = squashed_gaussian(algo.actor(batch["next_obs"])[0], eps)
     soft_v = 10.0 - 0.5 * next_log_pi[1].item()
     target = torch.tensor([1.0, 0.5 + 0.9 * soft_v])
     expected = 2 * ((2.0 - target) ** 2).mean().item()  # critic_loss = loss(Q1) + loss(Q2)
@@ -413,89 +415,11 @@ def test_cuda_smoke(name, layer_norm, tmp_path):
     algo.load_state_dict(torch.load(tmp_path / "a.pt", weights_only=True))
 
 
-# ----------------------------------------------------------------------------- hand-written gradients vs autograd
-
-
-@pytest.mark.parametrize("shared_input", [True, False])
-def test_ensemble_forward_and_backward_equal_autograd(shared_input):
-    g = torch.Generator().manual_seed(0)
-    net = EnsembleMLP(2, (7, 16, 16, 3))
-    net.reset_parameters(g)
-    x = torch.randn(9, 7, generator=g) if shared_input else torch.randn(2, 9, 7, generator=g)
-    x.requires_grad_(True)
-    out = net(x)
-    weight = torch.randn(out.shape, generator=g)
-    loss = (out * weight).sum()
-    grads = torch.autograd.grad(loss, [*net.parameters(), x])
-    out_cached, acts = net.forward_cached(x.detach(), "t")
-    assert torch.allclose(out_cached, out.detach(), atol=1e-6)
-    grad_x = net.backward(acts, weight, "t", input_grad=True)
-    for p, ref in zip(net.parameters(), grads[:-1]):
-        assert torch.allclose(p.grad, ref, atol=1e-5), p.shape
-    assert torch.allclose(grad_x, grads[-1], atol=1e-5)
-
-
-def _batch_for(algo, g):
-    b = random_batch(32, g, algo.obs_dim, algo.act_dim)
-    return b
-
-
-@pytest.mark.parametrize("layer_norm", [False, True])
-def test_sac_update_gradients_equal_autograd(layer_norm):
-    import copy
-
-    algo = make_algo("sac", OBS_DIM, ACT_DIM, {**SMALL, "critic_layer_norm": layer_norm}, "cpu", 0)
-    before = copy.deepcopy(algo)
-    g = torch.Generator().manual_seed(1)
-    batch = _batch_for(algo, g)
-    noise = torch.Generator()
-    noise.set_state(algo.generator.get_state())
-    algo.update(batch)
-    eps_next, eps = torch.randn(32, ACT_DIM, generator=noise), torch.randn(32, ACT_DIM, generator=noise)
-    alpha = before.log_alpha.detach().exp()
-    obs, act, r, nxt, d = (batch[k] for k in ("obs", "action", "reward", "next_obs", "terminated"))
-    with torch.no_grad():
-        a2, lp2, _ = squashed_gaussian(before.actor(nxt)[0], eps_next)
-        y = r + (1 - d) * 0.99 * (before.q_target(torch.cat([nxt, a2], -1))[..., 0].amin(0) - alpha * lp2)
-    critic_loss = (before.q(torch.cat([obs, act], -1))[..., 0] - y).pow(2).mean(1).sum()
-    for p, ref in zip(algo.q.parameters(), torch.autograd.grad(critic_loss, list(before.q.parameters()))):
-        assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4)
-    # the actor's loss uses the critics after their step (algo.q), as CleanRL's update does
-    pi, lp, _ = squashed_gaussian(before.actor(obs)[0], eps)
-    actor_loss = (alpha * lp - algo.q(torch.cat([obs, pi], -1))[..., 0].amin(0)).mean()
-    for p, ref in zip(algo.actor.parameters(), torch.autograd.grad(actor_loss, list(before.actor.parameters()))):
-        assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4)
-    alpha_loss = -(before.log_alpha.exp() * (lp.detach() + algo.target_entropy)).mean()
-    (ref,) = torch.autograd.grad(alpha_loss, [before.log_alpha])
-    assert torch.allclose(algo.log_alpha.grad, ref, atol=1e-6)
-
-
-@pytest.mark.parametrize("layer_norm, twin", [(False, False), (True, False), (False, True)])
-def test_ddpg_update_gradients_equal_autograd(layer_norm, twin):
-    import copy
-
-    algo = make_algo("ddpg", OBS_DIM, ACT_DIM, {**SMALL, "critic_layer_norm": layer_norm, "twin_critics": twin},
-                     "cpu", 0)
-    before = copy.deepcopy(algo)
-    batch = _batch_for(algo, torch.Generator().manual_seed(2))
-    algo.update(batch)
-    obs, act, r, nxt, d = (batch[k] for k in ("obs", "action", "reward", "next_obs", "terminated"))
-    with torch.no_grad():
-        q_next = before.q_target(torch.cat([nxt, torch.tanh(before.actor_target(nxt)[0])], -1))[:, :, 0]
-        y = r + (1 - d) * 0.99 * q_next.min(0).values  # one critic: its own value
-    critic_loss = (before.q(torch.cat([obs, act], -1))[:, :, 0] - y).pow(2).mean(1).sum()
-    for p, ref in zip(algo.q.parameters(), torch.autograd.grad(critic_loss, list(before.q.parameters()))):
-        assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4)
-    actor_loss = -algo.q(torch.cat([obs, torch.tanh(before.actor(obs)[0])], -1))[0].mean()
-    for p, ref in zip(algo.actor.parameters(), torch.autograd.grad(actor_loss, list(before.actor.parameters()))):
-        assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4)
-
-
-# ----------------------------------------------------------------------------- critic layer norm
+# ----------------------------------------------------------------------------- against torch modules
 
 
 def torch_reference(net: EnsembleMLP, k: int) -> torch.nn.Sequential:
-    """Member ``k`` of ``net`` as plain torch modules: Linear -> LayerNorm -> ReLU per hidden layer."""
+    """Member ``k`` of ``net`` as plain torch modules: Linear (-> LayerNorm) -> ReLU per hidden layer."""
     layers = []
     for i, (w, b) in enumerate(zip(net.weights, net.biases)):
         lin = torch.nn.Linear(w.shape[1], w.shape[2], dtype=w.dtype)
@@ -504,48 +428,186 @@ def torch_reference(net: EnsembleMLP, k: int) -> torch.nn.Sequential:
             lin.bias.copy_(b[k, 0])
         layers.append(lin)
         if i < len(net.weights) - 1:
-            norm = torch.nn.LayerNorm(w.shape[2], dtype=w.dtype)  # eps 1e-5, affine
-            with torch.no_grad():
-                norm.weight.copy_(net.norm_weights[i][k, 0])
-                norm.bias.copy_(net.norm_biases[i][k, 0])
-            layers += [norm, torch.nn.ReLU()]
+            if net.layer_norm:
+                norm = torch.nn.LayerNorm(w.shape[2], dtype=w.dtype)  # eps 1e-5, affine
+                with torch.no_grad():
+                    norm.weight.copy_(net.norm_weights[i][k, 0])
+                    norm.bias.copy_(net.norm_biases[i][k, 0])
+                layers.append(norm)
+            layers.append(torch.nn.ReLU())
     return torch.nn.Sequential(*layers)
 
 
-def reference_grads(ref: torch.nn.Sequential) -> list[torch.Tensor]:
-    """The reference's parameter gradients in EnsembleMLP's parameter layout for one member."""
-    lins = [m for m in ref if isinstance(m, torch.nn.Linear)]
-    norms = [m for m in ref if isinstance(m, torch.nn.LayerNorm)]
-    return ([m.weight.grad.T for m in lins] + [m.bias.grad[None] for m in lins]
-            + [m.weight.grad[None] for m in norms] + [m.bias.grad[None] for m in norms])
+def stacked_grads(refs: list[torch.nn.Sequential]) -> list[torch.Tensor]:
+    """The references' parameter gradients (one reference per member) in EnsembleMLP's layout."""
+    def member(ref):
+        lins = [m for m in ref if isinstance(m, torch.nn.Linear)]
+        norms = [m for m in ref if isinstance(m, torch.nn.LayerNorm)]
+        return ([m.weight.grad.T for m in lins] + [m.bias.grad[None] for m in lins]
+                + [m.weight.grad[None] for m in norms] + [m.bias.grad[None] for m in norms])
+    return [torch.stack(grads) for grads in zip(*(member(ref) for ref in refs))]
 
 
+@pytest.mark.parametrize("layer_norm", [False, True])
 @pytest.mark.parametrize("shared_input", [True, False])
-def test_ensemble_layer_norm_equals_torch_reference(shared_input):
+def test_ensemble_equals_torch_modules(shared_input, layer_norm):
+    """Forward and (autograd) gradients equal those of each member built from nn.Linear,
+    nn.LayerNorm and nn.ReLU: the stacked layout computes what it claims to."""
     g = torch.Generator().manual_seed(0)
-    net = EnsembleMLP(2, (7, 16, 16, 3), layer_norm=True).double()
+    net = EnsembleMLP(2, (7, 16, 16, 3), layer_norm=layer_norm).double()
     net.reset_parameters(g)
-    with torch.no_grad():  # away from gamma = 1, beta = 0, so that the test sees them used
-        for p in [*net.norm_weights, *net.norm_biases]:
-            p.add_(0.5 * torch.randn(p.shape, generator=g, dtype=p.dtype))
+    if layer_norm:
+        with torch.no_grad():  # away from gamma = 1, beta = 0, so that the test sees them used
+            for p in [*net.norm_weights, *net.norm_biases]:
+                p.add_(0.5 * torch.randn(p.shape, generator=g, dtype=p.dtype))
     x = torch.randn(9, 7, generator=g, dtype=torch.float64)
     if not shared_input:
         x = torch.stack([x, torch.randn(9, 7, generator=g, dtype=torch.float64)])
     weight = torch.randn(2, 9, 3, generator=g, dtype=torch.float64)
 
-    out, acts = net.forward_cached(x, "t")
-    grad_x = net.backward(acts, weight, "t", input_grad=True)
-    x_ref = x.clone().requires_grad_(True)
+    x_net, x_ref = x.clone().requires_grad_(True), x.clone().requires_grad_(True)
+    out = net(x_net)
+    (out * weight).sum().backward()
     refs = [torch_reference(net, k) for k in range(2)]
     out_ref = torch.stack([ref(x_ref if shared_input else x_ref[k]) for k, ref in enumerate(refs)])
     (out_ref * weight).sum().backward()
     assert torch.allclose(out, out_ref, rtol=1e-12, atol=1e-12)
+    assert torch.allclose(x_net.grad, x_ref.grad, rtol=1e-10, atol=1e-12)
+    expected = stacked_grads(refs)
+    assert len(expected) == len(list(net.parameters()))
+    for p, ref in zip(net.parameters(), expected):
+        assert torch.allclose(p.grad, ref, rtol=1e-10, atol=1e-12), p.shape
+
+
+# ----------------------------------------------------------------------------- the update against CleanRL's
+
+
+def reference_sample(actor: torch.nn.Sequential, obs: torch.Tensor, eps: torch.Tensor):
+    """CleanRL's tanh-Gaussian sample with the noise ``eps``, its log-density by torch.distributions."""
+    from torch.distributions import Normal
+    from torch.distributions.transforms import TanhTransform
+
+    mean, log_std = actor(obs).chunk(2, -1)
+    std = log_std.clamp(-5, 2).exp()
+    u = mean + std * eps
+    log_pi = Normal(mean, std).log_prob(u).sum(-1) - TanhTransform().log_abs_det_jacobian(u, torch.tanh(u)).sum(-1)
+    return torch.tanh(u), log_pi
+
+
+def assert_grads(net: EnsembleMLP, refs: list[torch.nn.Sequential], loss: torch.Tensor) -> None:
+    """``net``'s parameter gradients (left by the update) equal those of ``loss`` on ``refs``."""
+    loss.backward()
+    for p, ref in zip(net.parameters(), stacked_grads(refs)):
+        assert torch.allclose(p.grad, ref, atol=1e-5, rtol=1e-4), p.shape
+
+
+def assert_polyak(target: EnsembleMLP, target_before: EnsembleMLP, net: EnsembleMLP, tau: float) -> None:
+    for tp, tp0, p in zip(target.parameters(), target_before.parameters(), net.parameters()):
+        assert torch.allclose(tp, tp0 + tau * (p - tp0), rtol=0, atol=1e-7)
+        assert not torch.equal(tp, tp0)
+
+
+@pytest.mark.parametrize("layer_norm", [False, True])
+def test_sac_update_equals_cleanrl_losses(layer_norm):
+    """One update's gradients are those of CleanRL's SAC losses written with torch modules and
+    torch.distributions; the targets then move by Polyak averaging."""
+    import copy
+
+    import torch.nn.functional as F
+
+    algo = make_algo("sac", OBS_DIM, ACT_DIM, {**SMALL, "critic_layer_norm": layer_norm}, "cpu", 0)
+    before = copy.deepcopy(algo)
+    batch = random_batch(32, torch.Generator().manual_seed(1))
+    noise = torch.Generator()
+    noise.set_state(algo.generator.get_state())
+    algo.update(batch)
+    eps_next, eps = torch.randn(32, ACT_DIM, generator=noise), torch.randn(32, ACT_DIM, generator=noise)
+    actor = torch_reference(before.actor, 0)
+    q, q_target = ([torch_reference(net, k) for k in range(2)] for net in (before.q, before.q_target))
+    alpha = before.log_alpha.detach().exp()
+    obs, act, r, nxt, d = (batch[k] for k in ("obs", "action", "reward", "next_obs", "terminated"))
     with torch.no_grad():
-        assert torch.allclose(net(x), out_ref, rtol=1e-12, atol=1e-12)  # the autograd forward too
-    assert torch.allclose(grad_x, x_ref.grad, rtol=1e-10, atol=1e-12)
-    for k, ref in enumerate(refs):
-        for p, expected in zip(net.parameters(), reference_grads(ref)):
-            assert torch.allclose(p.grad[k], expected, rtol=1e-10, atol=1e-12), p.shape
+        a2, lp2 = reference_sample(actor, nxt, eps_next)
+        x2 = torch.cat([nxt, a2], -1)
+        y = r + (1 - d) * 0.99 * (torch.min(q_target[0](x2), q_target[1](x2))[:, 0] - alpha * lp2)
+    x = torch.cat([obs, act], -1)
+    assert_grads(algo.q, q, F.mse_loss(q[0](x)[:, 0], y) + F.mse_loss(q[1](x)[:, 0], y))
+    # the actor's loss uses the critics after their step, as CleanRL's update does
+    q_after = [torch_reference(algo.q, k) for k in range(2)]
+    pi, lp = reference_sample(actor, obs, eps)
+    xp = torch.cat([obs, pi], -1)
+    assert_grads(algo.actor, [actor], (alpha * lp - torch.min(q_after[0](xp), q_after[1](xp))[:, 0]).mean())
+    alpha_loss = (-before.log_alpha.exp() * (lp.detach() + algo.target_entropy)).mean()
+    (ref,) = torch.autograd.grad(alpha_loss, [before.log_alpha])
+    assert torch.allclose(algo.log_alpha.grad, ref, atol=1e-6)
+    assert_polyak(algo.q_target, before.q_target, algo.q, algo.cfg.tau)
+
+
+@pytest.mark.parametrize("layer_norm, twin", [(False, False), (True, False), (False, True)])
+def test_ddpg_update_equals_cleanrl_losses(layer_norm, twin):
+    """As for SAC: CleanRL's DDPG losses (with twin critics the smaller target and the first
+    critic for the actor), then both targets by Polyak averaging."""
+    import copy
+
+    import torch.nn.functional as F
+
+    algo = make_algo("ddpg", OBS_DIM, ACT_DIM, {**SMALL, "critic_layer_norm": layer_norm, "twin_critics": twin},
+                     "cpu", 0)
+    before = copy.deepcopy(algo)
+    batch = random_batch(32, torch.Generator().manual_seed(2))
+    algo.update(batch)
+    n = 2 if twin else 1
+    actor, actor_target = torch_reference(before.actor, 0), torch_reference(before.actor_target, 0)
+    q, q_target = ([torch_reference(net, k) for k in range(n)] for net in (before.q, before.q_target))
+    obs, act, r, nxt, d = (batch[k] for k in ("obs", "action", "reward", "next_obs", "terminated"))
+    with torch.no_grad():
+        x2 = torch.cat([nxt, torch.tanh(actor_target(nxt))], -1)
+        y = r + (1 - d) * 0.99 * torch.stack([qt(x2)[:, 0] for qt in q_target]).min(0).values
+    x = torch.cat([obs, act], -1)
+    assert_grads(algo.q, q, sum(F.mse_loss(qk(x)[:, 0], y) for qk in q))
+    q1_after = torch_reference(algo.q, 0)
+    assert_grads(algo.actor, [actor], -q1_after(torch.cat([obs, torch.tanh(actor(obs))], -1)).mean())
+    assert_polyak(algo.actor_target, before.actor_target, algo.actor, algo.cfg.tau)
+    assert_polyak(algo.q_target, before.q_target, algo.q, algo.cfg.tau)
+
+
+# ----------------------------------------------------------------------------- committed policies
+
+
+POLICY_ACTIONS = Path(__file__).parent / "data" / "policy_actions.json"
+
+
+def forward_as_recorded(net: EnsembleMLP, x: torch.Tensor) -> torch.Tensor:
+    """EnsembleMLP's forward op for op as it was when the committed policies were trained
+    (no LayerNorm: actors have none)."""
+    h = x.expand(net.n, *x.shape)
+    for i, (w, b) in enumerate(zip(net.weights, net.biases)):
+        h = torch.baddbmm(b, h, w)
+        if i < len(net.weights) - 1:
+            h = torch.relu(h)
+    return h
+
+
+@pytest.mark.parametrize("path", sorted(json.loads(POLICY_ACTIONS.read_text())))
+def test_committed_policy_acts_as_recorded(path):
+    """A shipped policy (old SAC layout, SAC, DDPG) loads and acts as it did: bit for bit like
+    the forward it was trained with, and like the actions recorded then (to rounding: other
+    CPUs round matrix products differently)."""
+    from dynarm.rundir import load_policy
+
+    record = json.loads(POLICY_ACTIONS.read_text())[path]
+    agent = load_policy(Path(__file__).parents[1] / path)
+    obs = torch.tensor(record["obs"])
+    det, sampled = agent.act(obs, deterministic=True), agent.act(obs)
+    with torch.no_grad():
+        out = forward_as_recorded(agent.actor, obs)[0]
+    assert torch.equal(det, torch.tanh(out[:, :ACT_DIM]))
+    torch.testing.assert_close(det, torch.tensor(record["deterministic"]), rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(sampled, torch.tensor(record["sampled"]), rtol=1e-6, atol=1e-7)
+    assert not torch.equal(det, sampled)  # the sampled actions are the policy's own, seeded noise
+
+
+# ----------------------------------------------------------------------------- critic layer norm
 
 
 def test_layer_norm_init_draws_and_parameters():

@@ -1,5 +1,6 @@
 """What SAC and DDPG share around their update rules: the hyper-parameter check, seeded
-construction, the optimizer, acting, metrics and state dicts.
+construction, the optimizer and its step by autograd, the target update, acting, metrics
+and state dicts.
 
 Determinism: network weights are drawn on the CPU from a generator seeded with ``seed``
 (the caller's global RNG is left untouched) and then moved, so they are the same on any

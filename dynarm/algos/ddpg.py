@@ -27,8 +27,8 @@ Actor: deterministic, tanh output in [-1, 1]. Two critics Q1, Q2 (one without
 ``twin_critics``, the original DDPG), with target copies of actor and critics. No
 target-policy smoothing or delayed actor (with them, this would be TD3).
 
-The update is CleanRL's, in the same order, with the gradients written out as in SAC
-(``nets.EnsembleMLP``, one member each). Seeding, acting, metrics and state dicts are
+The update is CleanRL's, in the same order, each loss a method and its gradient
+autograd's, as in SAC (``nets.EnsembleMLP``, the critics one ensemble). Seeding, acting, metrics and state dicts are
 shared with SAC (`base.py`); the exploration noise comes from the agent's own generator.
 """
 
@@ -83,45 +83,7 @@ class DDPG(Agent):
             action = (action + self.cfg.exploration_noise * noise).clamp(-1.0, 1.0)
         return action
 
-    @torch.no_grad()
     def update(self, batch: dict[str, torch.Tensor]) -> None:
-        """One critic step (and, every policy_frequency-th call, one actor step and a target
-        update). Metrics accumulate (see ``metrics``)."""
-        cfg, A = self.cfg, self.act_dim
-        obs, action, next_obs = batch["obs"], batch["action"], batch["next_obs"]
-        reward, terminated = batch["reward"], batch["terminated"].float()
-        B = obs.shape[0]
-
-        # --- critic: Bellman target from the target nets, bootstrapped unless truly terminal
-        next_action = torch.tanh(self.actor_target.forward_cached(next_obs, "next")[0][0])
-        # clipped double Q with twin critics: the smaller (with one critic, its own value)
-        q_next = self.q_target.forward_cached(torch.cat([next_obs, next_action], -1), "next")[0][:, :, 0].amin(0)
-        target = reward + (1.0 - terminated) * cfg.gamma * q_next
-        q, q_acts = self.q.forward_cached(torch.cat([obs, action], -1), "data")
-        td = q[:, :, 0] - target  # (critics, B)
-        critic_loss = td.pow(2).mean(1).sum()  # the sum of each critic's mse
-        self.q.backward(q_acts, (2.0 / B * td)[:, :, None], "data")  # dL/dQ_k = 2 (Q_k - y) / B
-        self.q_opt.step()
-        self.record_metrics(critic_loss=critic_loss, q_mean=q.mean())
-
-        # --- actor: ascend Q(s, mu(s)); targets follow right after (CleanRL / TD3 order)
-        if self.num_updates % cfg.policy_frequency == 0:
-            z, actor_acts = self.actor.forward_cached(obs, "pi")
-            pi = torch.tanh(z[0])
-            q_pi, pi_acts = self.q.forward_cached(torch.cat([obs, pi], -1), "pi")
-            actor_loss = -q_pi[0].mean()  # the first critic (TD3's rule with twin critics)
-            # dL/dQ_1 = -1/B; the critics' weights get no gradient here; pi = tanh(z): dpi/dz = 1 - pi^2
-            g_q = torch.zeros_like(q_pi)
-            g_q[0] = -1.0 / B
-            g_pi = self.q.backward(pi_acts, g_q, "pi", param_grads=False, input_grad=True)[:, -A:]
-            self.actor.backward(actor_acts, (g_pi * (1 - pi.pow(2)))[None], "pi")
-            self.actor_opt.step()
-            self.record_metrics(actor_loss=actor_loss)
-            for net, target_net in ((self.actor, self.actor_target), (self.q, self.q_target)):
-                torch._foreach_lerp_(list(target_net.parameters()), list(net.parameters()), cfg.tau)
-        self.num_updates += 1
-
-    def update_autograd(self, batch: dict[str, torch.Tensor]) -> None:
         """One critic step (and, every policy_frequency-th call, one actor step and a target
         update). Metrics accumulate (see ``metrics``)."""
         critic_loss, q = self.critic_loss(batch)

@@ -24,9 +24,9 @@ Policy: tanh-squashed diagonal Gaussian, log_std clamped to [-5, 2]; actions in 
 (the environment scales them). Deterministic action = tanh(mean).
 
 The update is CleanRL's, in the same order (critics, then actor and alpha against the
-updated critics, then the targets), with the gradients written out (``nets.EnsembleMLP``:
-both critics in one batched pass, the actor's two heads in one layer): each loss's
-gradient is stated beside it. Seeding, acting, metrics and state dicts: ``base.py``.
+updated critics, then the targets), each loss a method and its gradient autograd's
+(``nets.EnsembleMLP``: both critics in one batched pass, the actor's two heads in one
+layer). Seeding, acting, metrics and state dicts: ``base.py``.
 """
 
 from __future__ import annotations
@@ -69,9 +69,9 @@ class SACConfig:
             raise ValueError(f"SACConfig: init_alpha must be positive, got {self.init_alpha}")
 
 
-def squashed_gaussian(z: torch.Tensor, eps: torch.Tensor):
+def squashed_gaussian(z: torch.Tensor, eps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Actor output ``z`` = [mean, log_std] (B, 2A) and noise ``eps`` (B, A) ->
-    ``a = tanh(u)``, ``u = mean + std eps``, and log pi(a|s); plus what the gradient needs."""
+    ``a = tanh(u)``, ``u = mean + std eps``, and log pi(a|s)."""
     mean, log_std_raw = z.chunk(2, dim=-1)
     log_std = log_std_raw.clamp(LOG_STD_MIN, LOG_STD_MAX)
     std = log_std.exp()
@@ -80,8 +80,7 @@ def squashed_gaussian(z: torch.Tensor, eps: torch.Tensor):
     # log(1 - tanh(u)^2) = 2 * (log 2 - u - softplus(-2u)), stable for large |u|.
     log_pi = (-0.5 * eps.pow(2) - log_std - HALF_LOG_2PI).sum(-1)
     log_pi = log_pi - (2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))).sum(-1)
-    in_range = (log_std_raw >= LOG_STD_MIN) & (log_std_raw <= LOG_STD_MAX)
-    return torch.tanh(u), log_pi, (std, in_range)
+    return torch.tanh(u), log_pi
 
 
 class SAC(Agent):
@@ -114,60 +113,7 @@ class SAC(Agent):
         eps = torch.randn(z.shape[0], self.act_dim, generator=self.generator, device=self.device, dtype=z.dtype)
         return squashed_gaussian(z, eps)[0]
 
-    @torch.no_grad()
     def update(self, batch: dict[str, torch.Tensor]) -> None:
-        """One gradient step on the critics (and, every policy_frequency-th call, on the
-        actor and alpha), then the target critics. Metrics accumulate (see ``metrics``)."""
-        cfg, A = self.cfg, self.act_dim
-        obs, action, next_obs = batch["obs"], batch["action"], batch["next_obs"]
-        reward, terminated = batch["reward"], batch["terminated"].float()
-        B = obs.shape[0]
-        alpha = self.log_alpha.detach().exp()  # the alpha used in this step's losses
-        actor_step = self.num_updates % cfg.policy_frequency == 0
-        eps_next = torch.randn(B, A, generator=self.generator, device=self.device)
-        eps = torch.randn(B, A, generator=self.generator, device=self.device) if actor_step else None
-        # The actor does not change before its own step: one pass serves next_obs and obs.
-        z, actor_acts = self.actor.forward_cached(torch.cat([next_obs, obs]) if actor_step else next_obs, "pi")
-        next_action, next_log_pi, _ = squashed_gaussian(z[0, :B], eps_next)
-
-        # --- critics: soft Bellman target, bootstrapped unless the episode truly ended
-        q_next = self.q_target.forward_cached(torch.cat([next_obs, next_action], -1), "next")[0].squeeze(-1).amin(0)
-        target = reward + (1.0 - terminated) * cfg.gamma * (q_next - alpha * next_log_pi)
-        q, q_acts = self.q.forward_cached(torch.cat([obs, action], -1), "data")
-        td = q.squeeze(-1) - target  # (2, B)
-        critic_loss = td.pow(2).mean(1).sum()  # mse(Q1, y) + mse(Q2, y)
-        self.q.backward(q_acts, (2.0 / B * td).unsqueeze(-1), "data")  # dL/dQ_k = 2 (Q_k - y) / B
-        self.q_opt.step()
-        self.record_metrics(critic_loss=critic_loss, alpha=alpha, q_mean=q.mean())
-
-        # --- actor and temperature (delayed if policy_frequency > 1)
-        if actor_step:
-            pi, log_pi, (std, in_range) = squashed_gaussian(z[0, B:], eps)
-            q_pi, pi_acts = self.q.forward_cached(torch.cat([obs, pi], -1), "pi")
-            q_pi_min, k_min = q_pi.squeeze(-1).min(0)
-            actor_loss = (alpha * log_pi - q_pi_min).mean()
-            # dL/dQ_min = -1/B, through the smaller critic only; the critics' weights get no gradient here
-            g_q = torch.zeros_like(q_pi).scatter_(0, k_min[None, :, None], -1.0 / B)
-            g_pi = self.q.backward(pi_acts, g_q, "pi", param_grads=False, input_grad=True)[:, -A:]
-            # u = mean + std eps, pi = tanh(u): d log_pi/du = 2 tanh(u), d log_pi/d log_std = -1 (direct)
-            g_u = (alpha * 2.0 / B) * pi + g_pi * (1 - pi.pow(2))
-            g_log_std = torch.where(in_range, g_u * std * eps - alpha / B, 0.0)  # zero where clamped
-            self.actor.backward([actor_acts[0][B:]] + [h[:, B:] for h in actor_acts[1:]],
-                                torch.cat([g_u, g_log_std], -1)[None], "pi")
-            self.actor_opt.step()
-            entropy = -log_pi.mean()
-            self.record_metrics(actor_loss=actor_loss, entropy=entropy)
-            if self.alpha_opt is not None:
-                alpha_loss = -(alpha * (log_pi + self.target_entropy)).mean()
-                self.log_alpha.grad = alpha_loss.reshape(())  # dL/d log_alpha = the loss itself
-                self.alpha_opt.step()
-                self.record_metrics(alpha_loss=alpha_loss)
-
-        # --- target critics: Polyak averaging every update, tp <- tp + tau (p - tp)
-        torch._foreach_lerp_(list(self.q_target.parameters()), list(self.q.parameters()), cfg.tau)
-        self.num_updates += 1
-
-    def update_autograd(self, batch: dict[str, torch.Tensor]) -> None:
         """One gradient step on the critics (and, every policy_frequency-th call, on the
         actor and alpha), then the target critics. Metrics accumulate (see ``metrics``)."""
         B, A = batch["obs"].shape[0], self.act_dim
@@ -195,7 +141,7 @@ class SAC(Agent):
         episode truly ended, and the critics' values (2, B)."""
         obs, action, next_obs = batch["obs"], batch["action"], batch["next_obs"]
         with torch.no_grad():
-            next_action, next_log_pi = squashed_gaussian(self.actor(next_obs)[0], eps_next)[:2]
+            next_action, next_log_pi = squashed_gaussian(self.actor(next_obs)[0], eps_next)
             q_next = self.q_target(torch.cat([next_obs, next_action], -1)).squeeze(-1).amin(0)
             not_done = 1.0 - batch["terminated"].float()
             target = batch["reward"] + not_done * self.cfg.gamma * (q_next - alpha * next_log_pi)
@@ -205,7 +151,7 @@ class SAC(Agent):
     def actor_loss(self, obs: torch.Tensor, eps: torch.Tensor, alpha: torch.Tensor):
         """E[alpha log pi(a|s) - min(Q1, Q2)(s, a)], a = the actor's sample with noise ``eps``;
         and log pi (no gradient)."""
-        pi, log_pi = squashed_gaussian(self.actor(obs)[0], eps)[:2]
+        pi, log_pi = squashed_gaussian(self.actor(obs)[0], eps)
         q_pi = self.q(torch.cat([obs, pi], -1)).squeeze(-1).min(0).values
         return (alpha * log_pi - q_pi).mean(), log_pi.detach()
 
