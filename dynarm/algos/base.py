@@ -11,26 +11,14 @@ which is part of ``state_dict``, so a save / load continues bit-identically.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 
 import torch
 import torch.nn as nn
 
-from dynarm.config import ALGO_CONFIGS, algo_hyperparameters
 from dynarm.records import ALGO_METRICS
 
 from .nets import EnsembleMLP
-
-
-def normalise_config(cfg, floats: tuple[str, ...] = (), ints: tuple[str, ...] = ()) -> None:
-    """Check ``cfg`` (a hyper-parameter dataclass of sac.py or ddpg.py) against its algorithm's
-    schema in dynarm.config, and set its fields to the checked values (list widths as a tuple,
-    "3e-4" as a number); ValueError if bad. (``floats`` and ``ints``: the schema knows them.)"""
-    name = next(n for n, cls in ALGO_CONFIGS.items() if cls.__name__ == type(cfg).__name__)
-    checked = algo_hyperparameters(name, dataclasses.asdict(cfg))
-    for f in dataclasses.fields(checked):
-        setattr(cfg, f.name, getattr(checked, f.name))
 
 
 def adam(params, lr: float) -> torch.optim.Adam:

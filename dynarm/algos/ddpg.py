@@ -34,32 +34,13 @@ shared with SAC (`base.py`); the exploration noise comes from the agent's own ge
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import torch
 
-from .base import Agent, adam, frozen_copy, normalise_config, polyak, step
+from dynarm.config import DDPGConfig
+
+from .base import Agent, adam, frozen_copy, polyak, step
 from .nets import EnsembleMLP
-
-
-@dataclass
-class DDPGConfig:
-    hidden: tuple[int, ...] | list[int] = (256, 256)
-    actor_lr: float = 3e-4
-    critic_lr: float = 3e-4
-    gamma: float = 0.99
-    tau: float = 0.005
-    batch_size: int = 256
-    exploration_noise: float = 0.1
-    policy_frequency: int = 1
-    critic_layer_norm: bool = False
-    twin_critics: bool = True
-
-    def __post_init__(self):
-        normalise_config(self, floats=("actor_lr", "critic_lr", "gamma", "tau", "exploration_noise"),
-                         ints=("batch_size", "policy_frequency"))
-        if self.exploration_noise < 0:
-            raise ValueError(f"DDPGConfig: exploration_noise must be >= 0, got {self.exploration_noise}")
 
 
 class DDPG(Agent):

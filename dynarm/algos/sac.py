@@ -32,41 +32,17 @@ layer). Seeding, acting, metrics and state dicts: ``base.py``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
-from .base import Agent, adam, frozen_copy, normalise_config, polyak, step
+from dynarm.config import SACConfig
+
+from .base import Agent, adam, frozen_copy, polyak, step
 from .nets import EnsembleMLP
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
-
-
-@dataclass
-class SACConfig:
-    hidden: tuple[int, ...] | list[int] = (256, 256)
-    actor_lr: float = 3e-4
-    critic_lr: float = 3e-4
-    alpha_lr: float = 3e-4
-    gamma: float = 0.99
-    tau: float = 0.005
-    batch_size: int = 256
-    init_alpha: float = 1.0
-    autotune: bool = True
-    target_entropy: float | None = None
-    policy_frequency: int = 1
-    critic_layer_norm: bool = False
-
-    def __post_init__(self):
-        normalise_config(self, floats=("actor_lr", "critic_lr", "alpha_lr", "gamma", "tau", "init_alpha"),
-                         ints=("batch_size", "policy_frequency"))
-        self.autotune = bool(self.autotune)
-        if self.target_entropy is not None:
-            self.target_entropy = float(self.target_entropy)
-        if self.init_alpha <= 0:
-            raise ValueError(f"SACConfig: init_alpha must be positive, got {self.init_alpha}")
 
 
 def squashed_gaussian(z: torch.Tensor, eps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
