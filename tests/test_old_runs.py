@@ -67,9 +67,11 @@ def test_an_old_run_resumes_and_ends_where_the_old_code_ended(tmp_path):
     got = {k: [float(v.double().sum()), float(v.double().abs().sum())] for k, v in flat(state)}
     assert got.keys() == want.keys()
     for k in want:  # the old code's own result, to float rounding of the update (RESUME_REL)
-        assert got[k] == pytest.approx(want[k], rel=RESUME_REL, abs=1e-6), k
+        assert got[k] == pytest.approx(want[k], rel=RESUME_REL, abs=2e-5), k
 
 
-# How far the resumed training may drift from the old code's: 0 while both compute the same
-# gradients the same way (checked bit for bit when this was written).
-RESUME_REL = 0.0
+# How far the resumed training may drift from the old code's: the old code took its gradients by
+# a hand-written backward, today's by autograd, which rounds differently. Measured over the 8
+# updates after the resume: at most 4.6e-6 relative (Adam's first moment), 3.8e-6 absolute.
+# (Before autograd, with the same gradient code, the resumed run was bit for bit the old one.)
+RESUME_REL = 2e-5
