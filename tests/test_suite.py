@@ -53,13 +53,23 @@ def test_paper_set_is_the_tasks_own_evaluation():
 
 
 def test_every_scenario_is_valid_the_arm_clear_and_the_target_free(scenario_set):
-    if scenario_set.params["kind"] == "paper":
-        return
-    assert all(scenario_set._one(i)["valid"] for i in range(N))  # no fallback candidate used
-    sc = scenario_set(range(N))
     from dynarm.task.geometry import start_clearance
 
+    sc = scenario_set(range(N))
     assert (start_clearance(sc["q0"], sc["obstacle_pos"], CFG) >= CFG["start"]["min_clearance"]).all()
+    if scenario_set.params["kind"] == "paper":
+        # the paper's own scenes promise a clear start (above) and draws inside their ranges, not a free target
+        p = scenario_set.params
+        off = (sc["obstacle_pos"][..., :2] - torch.tensor(CFG["obstacles"]["centres"], dtype=torch.float64)[None, :, :2]).abs()
+        assert (off <= p["obstacle_offset"] + 1e-9).all() and off.max() > 0.5 * p["obstacle_offset"]
+        speed = sc["obstacle_vel"][..., :2].norm(dim=-1)
+        assert ((speed >= p["speed"][0] - 1e-9) & (speed <= p["speed"][1] + 1e-9)).all()
+        dt = (sc["target"] - torch.tensor(scenario_set.nominal_target, dtype=torch.float64)).abs()
+        assert (dt <= torch.tensor(p["target_half_range"], dtype=torch.float64) + 1e-9).all()
+        q = (sc["q0"] - torch.tensor(scenario_set.starts[p["start"]], dtype=torch.float64)).abs()
+        assert (q <= p["start_half_range"] + 1e-9).all() and q.max() > 0.5 * p["start_half_range"]
+        return
+    assert all(scenario_set._one(i)["valid"] for i in range(N))  # no fallback candidate used
     r = CFG["obstacles"]["radius"]
     pos, vel, target = sc["obstacle_pos"].numpy(), sc["obstacle_vel"].numpy(), sc["target"].numpy()
     for t in np.linspace(0, CFG["max_episode_steps"] * CFG["dt"], 41):
