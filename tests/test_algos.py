@@ -414,6 +414,34 @@ def test_cuda_smoke(name, layer_norm, tmp_path):
     torch.save(algo.state_dict(), tmp_path / "a.pt")
     algo.load_state_dict(torch.load(tmp_path / "a.pt", weights_only=True))
 
+    # The numbers, not only the devices: the CUDA agent's state on the CPU computes the same
+    # losses on one batch and one noise draw, and (DDPG: no noise in its update) the same step.
+    cpu.load_state_dict(algo.state_dict())
+    g_cpu = torch.Generator().manual_seed(1)
+    batch = {"obs": torch.randn(32, OBS_DIM, generator=g_cpu),
+             "action": 2 * torch.rand(32, ACT_DIM, generator=g_cpu) - 1,
+             "reward": torch.randn(32, generator=g_cpu), "next_obs": torch.randn(32, OBS_DIM, generator=g_cpu),
+             "terminated": torch.rand(32, generator=g_cpu) < 0.2}
+    on_cuda = {k: v.cuda() for k, v in batch.items()}
+    if name == "sac":
+        eps_next, eps = torch.randn(32, ACT_DIM, generator=g_cpu), torch.randn(32, ACT_DIM, generator=g_cpu)
+        a_cpu, a_cuda = cpu.log_alpha.detach().exp(), algo.log_alpha.detach().exp()
+        pairs = [(cpu.critic_loss(batch, eps_next, a_cpu)[0], algo.critic_loss(on_cuda, eps_next.cuda(), a_cuda)[0]),
+                 (cpu.actor_loss(batch["obs"], eps, a_cpu)[0], algo.actor_loss(on_cuda["obs"], eps.cuda(), a_cuda)[0])]
+    else:
+        pairs = [(cpu.critic_loss(batch)[0], algo.critic_loss(on_cuda)[0]),
+                 (cpu.actor_loss(batch["obs"]), algo.actor_loss(on_cuda["obs"]))]
+    for on_cpu, gpu in pairs:
+        torch.testing.assert_close(gpu.detach().cpu(), on_cpu.detach(), rtol=1e-4, atol=1e-5)
+    if name == "ddpg":  # two fresh agents of one seed, three identical steps
+        fresh_cpu = make_algo(name, OBS_DIM, ACT_DIM, cfg, "cpu", 0)
+        fresh_cuda = make_algo(name, OBS_DIM, ACT_DIM, cfg, "cuda", 0)
+        for _ in range(3):
+            fresh_cpu.update(batch)
+            fresh_cuda.update(on_cuda)
+        for p, q in zip(fresh_cuda.actor.parameters(), fresh_cpu.actor.parameters()):
+            torch.testing.assert_close(p.detach().cpu(), q.detach(), rtol=1e-4, atol=1e-5)
+
 
 # ----------------------------------------------------------------------------- against torch modules
 
