@@ -41,6 +41,12 @@ def finished_runs(out: Path) -> list[str]:
 def test_joblib_launcher_runs_the_jobs_in_parallel_processes(tmp_path):
     sweep(tmp_path, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
     assert finished_runs(tmp_path) == [f"DynArmEnv1-sac-improved-s{s}-{REST}" for s in (0, 1)]
+    # in parallel: each run's span (config.yaml written at its start, final_agent.pt at its end)
+    # overlaps the other's, which one process running them in turn cannot do
+    spans = [((d / "config.yaml").stat().st_mtime, (d / "checkpoints" / "final_agent.pt").stat().st_mtime)
+             for d in sorted(d for d in (tmp_path / "runs").iterdir() if d.name != "sweeps")]
+    (a0, a1), (b0, b1) = spans
+    assert a0 < b1 and b0 < a1, spans
 
 
 def _free_port() -> int:
