@@ -34,11 +34,12 @@ task's full budget.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
 import torch
+
+from dynarm import cli
 
 
 def _time_steps(env, steps: int, act, reset_done) -> float:
@@ -423,8 +424,9 @@ def bench_train(task: str, episodes: int, threads: int, learning_starts: int) ->
                 projected_min=full * STEPS_PER_EPISODE * per_step_full / 60)
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description="dynarm benchmarks")
+    p = cli.OneLineParser(prog="python -m dynarm.bench", description="dynarm benchmarks")
     sub = p.add_subparsers(dest="what", required=True)
     e = sub.add_parser("env", help="DynArmEnv2 steps/s next to ManiSkill's Empty-v1")
     e.add_argument("--steps", type=int, default=2000)

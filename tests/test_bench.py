@@ -1,0 +1,48 @@
+"""The benchmarks run and print numbers; what ``bench baselines`` measures agrees with the suite's
+own evaluation of the same controllers on the same scenes (results/suite/baselines/paper.json)."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def bench(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "dynarm.bench", *args], capture_output=True, text=True, timeout=600,
+                          cwd=ROOT)
+
+
+def test_bench_baselines_agree_with_the_suites_evaluation():
+    p = bench("baselines", "--trials", "3")
+    assert p.returncode == 0, p.stderr[-2000:]
+    rows = {m[0]: (float(m[1]), float(m[2]), float(m[3]))
+            for m in re.findall(r"^(random|ik_only)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s", p.stdout, re.M)}
+    suite = json.loads((ROOT / "results/suite/baselines/paper.json").read_text())["controllers"]
+    for name, key in (("random", "random"), ("ik_only", "ik")):
+        t = suite[key]["per_trial"]
+        outcome, steps = t["outcome"][:3], t["steps"][:3]
+        success = 100 * outcome.count("s") / 3
+        collision = 100 * outcome.count("c") / 3
+        assert rows[name] == pytest.approx((success, collision, sum(steps) / 3), abs=0.06), (name, p.stdout)
+
+
+def test_bench_env_prints_rates_and_their_ratio():
+    p = bench("env", "--steps", "20")
+    assert p.returncode == 0, p.stderr[-2000:]
+    rates = dict(re.findall(r"^(DynArmEnv2|DynArmEnv2 eager|Empty-v1)\s+(\d+)$", p.stdout, re.M))
+    assert set(rates) == {"DynArmEnv2", "DynArmEnv2 eager", "Empty-v1"} and all(int(v) > 0 for v in rates.values())
+    assert re.search(r"ratio DynArmEnv2 / Empty-v1 = [\d.]+ compiled, [\d.]+ eager", p.stdout)
+
+
+@pytest.mark.parametrize("args", [["nosuch"], ["baselines", "--trials", "x"], []])
+def test_bench_bad_arguments_are_one_line_and_exit_2(args):
+    p = bench(*args)
+    assert p.returncode == 2
+    assert len(p.stderr.strip().splitlines()) == 1 and p.stderr.startswith("error:"), p.stderr
