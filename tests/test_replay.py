@@ -380,7 +380,7 @@ def test_rerun_viewer_runs_the_importer_on_a_run_directory(run, tmp_path, q_next
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     exe = bin_dir / "rerun-importer-dynarm"
-    exe.write_text(f"#!/bin/sh\nexec {sys.executable} -m dynarm.tools.rerun_loader \"$@\"\n")
+    exe.write_text(f"#!/bin/sh\nexec {sys.executable} -m dynarm.tools.rerun_importer \"$@\"\n")
     exe.chmod(0o755)
     env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "OMP_NUM_THREADS": "1"}
     out = tmp_path / "viewer.rrd"
@@ -431,3 +431,25 @@ def test_replay_loader_and_scene_import_one_way():
     code = ("import sys, dynarm.tools.rerun_scene; assert not {'dynarm.tools.replay', 'dynarm.tools.rerun_loader'} "
             "& set(sys.modules); import dynarm.tools.rerun_loader; assert 'dynarm.tools.replay' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_the_importer_declines_other_files_before_the_heavy_imports(run, tmp_path):
+    """``rerun <run>`` runs the importer for every file of the run: for a checkpoint, a config or
+    JSON it must answer 66 without loading polars, Rerun, mcap or torch (seconds each time)."""
+    from dynarm.tools import rerun_importer
+
+    assert rerun_importer.INCOMPATIBLE == rerun_loader.INCOMPATIBLE  # Rerun's own constant, where it has one
+    others = [tmp_path / "latest.pt", tmp_path / "results.json", run / "config.yaml", tmp_path / "fake.mcap",
+              tmp_path / "empty"]
+    others[0].write_bytes(b"PK\x03\x04")
+    others[1].write_text("{}")
+    others[3].write_bytes(b"not an mcap")
+    others[4].mkdir()
+    code = ("import sys; from dynarm.tools import rerun_importer as r; "
+            "codes = [r.main([p, '--application-id', 'x']) for p in sys.argv[1:]]; "
+            "print(codes, sorted(m for m in ('polars', 'rerun', 'mcap', 'torch') if m in sys.modules))")
+    p = subprocess.run([sys.executable, "-c", code, *map(str, others)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    assert p.stdout.strip() == f"{[66] * len(others)} []"
+    # a run directory goes on to the loader
+    assert rerun_importer.may_be_a_recording(run) and rerun_importer.may_be_a_recording(next((run / "mcap").glob("eval-*.mcap")))
