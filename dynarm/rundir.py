@@ -31,7 +31,9 @@ import torch
 import yaml
 
 from dynarm.config import (
+    ALGO_CONFIGS,
     ConfigError,
+    available_tasks,
     check_setting,
     check_task,
     execution_switches,
@@ -147,8 +149,9 @@ def read_config(run_dir: Path, *, filled: bool = True) -> dict:
         for key in IDENTITY:
             v = _get(c, key)
             if key.endswith(".name"):
-                if not isinstance(v, str):
-                    raise ConfigError(f"{key}={v!r} must be a name")
+                known = available_tasks() if key == "task.name" else list(ALGO_CONFIGS)
+                if v not in known:  # every entry point refuses what training refuses
+                    raise ConfigError(f"{key}={v!r} is not one of {', '.join(known)}")
             else:
                 check_setting(key, v)
         return migrate(c) if filled else c

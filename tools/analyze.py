@@ -95,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
         # Training steps are the bulk of a run and no statistic needs them: leave them out.
         ds = load(args.runs, tables={"train": ["episodes", "metrics"], "eval": list(TABLES)},
                   use_cache=not args.no_cache, progress=not args.quiet)
+    if not ds.infos and ds.errors:  # run directories, none readable: say why (the first), write nothing
+        raise cli.BadInput(f"no readable run in {', '.join(args.runs)}: {ds.errors[0]}"
+                           + (f" (and {len(ds.errors) - 1} more)" if len(ds.errors) > 1 else ""))
     if not ds.infos:
         raise cli.BadInput("no run directories found in " + ", ".join(args.runs)
                             + " (a run directory has config.yaml or mcap/; train one with python -m dynarm.train)")

@@ -25,6 +25,7 @@ from typing import TypeVar
 import polars as pl
 from tqdm import tqdm
 
+from dynarm.config import ALGO_CONFIGS, available_tasks
 from dynarm.recording import SPLITS
 from dynarm.rundir import problems
 
@@ -83,6 +84,10 @@ def load(
     for d in run_dirs:
         info, w = read_run_info(d)
         warns.extend(w)
+        if info.algo not in ALGO_CONFIGS or info.task not in available_tasks():
+            # no task and algorithm that training would take: left out, as every entry point refuses it
+            errors.extend(problems(d) or [f"{d}: left out: task {info.task!r}, algorithm {info.algo!r} unknown"])
+            continue
         if info.name in infos:  # same directory name under two parents
             info.name = f"{d.parent.name}/{d.name}"
         infos[info.name] = info
