@@ -438,7 +438,7 @@ def test_the_importer_declines_other_files_before_the_heavy_imports(run, tmp_pat
     JSON it must answer 66 without loading polars, Rerun, mcap or torch (seconds each time)."""
     from dynarm.tools import rerun_importer
 
-    assert rerun_importer.INCOMPATIBLE == rerun_loader.INCOMPATIBLE  # Rerun's own constant, where it has one
+    assert rerun_importer.INCOMPATIBLE == getattr(rr, "EXTERNAL_IMPORTER_INCOMPATIBLE_EXIT_CODE", 66)  # Rerun's own
     others = [tmp_path / "latest.pt", tmp_path / "results.json", run / "config.yaml", tmp_path / "fake.mcap",
               tmp_path / "empty"]
     others[0].write_bytes(b"PK\x03\x04")

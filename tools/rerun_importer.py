@@ -13,24 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-INCOMPATIBLE = 66  # rerun.EXTERNAL_IMPORTER_INCOMPATIBLE_EXIT_CODE (a test checks they agree)
-MAGIC = b"\x89MCAP0\r\n"
-
-
-def may_be_a_recording(path: Path) -> bool:
-    """Whether ``path`` could hold dynarm episodes, judged from names and 8 bytes only."""
-    if path.is_file():
-        if path.suffix != ".mcap":
-            return False
-        try:
-            with open(path, "rb") as f:
-                return f.read(len(MAGIC)) == MAGIC
-        except OSError:
-            return False
-    if path.is_dir():
-        folder = path / "mcap" if (path / "mcap").is_dir() else path
-        return any(folder.glob("eval-*.mcap"))
-    return False
+from .rerun_files import INCOMPATIBLE, may_be_a_recording
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -40,11 +40,10 @@ from dynarm.recording import SCHEMA_NAMES
 from dynarm.scene_msgs import scene_task_config
 from .mcap_file import polars_schema
 from .runs import RunInfo
+from .rerun_files import INCOMPATIBLE, MAGIC, eval_folder
 from .rerun_scene import Scene, blueprint
 
 APP_ID = "dynarm"
-INCOMPATIBLE = getattr(rr, "EXTERNAL_IMPORTER_INCOMPATIBLE_EXIT_CODE", 66)
-MAGIC = b"\x89MCAP0\r\n"
 TOPIC = re.compile(r"^/(?P<split>[a-z]+)/(?P<kind>step|episode)$")
 KINDS = {SCHEMA_NAMES["step"]: "steps", SCHEMA_NAMES["episode"]: "episodes"}
 SCAN_RECORDS = 10_000  # how far to look for a dynarm schema in a file without summary
@@ -98,8 +97,7 @@ def dynarm_files(path: Path) -> list[Path]:
     if path.is_file():
         return [path] if is_dynarm_mcap(path) else []
     if path.is_dir():
-        folder = path / "mcap" if (path / "mcap").is_dir() else path
-        return [p for p in sorted(folder.glob("eval-*.mcap")) if is_dynarm_mcap(p)]
+        return [p for p in sorted(eval_folder(path).glob("eval-*.mcap")) if is_dynarm_mcap(p)]
     return []
 
 
