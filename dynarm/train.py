@@ -274,12 +274,17 @@ def train_job(cfg: DictConfig) -> None:
         if c["resume"] == "auto" and finished(c):
             print(f"{c['run_dir']}: trained and evaluated already; nothing to do (resume=auto)")
             return
-        run_dir = train(c)["run_dir"]
+        stats = train(c)
+        results = None
         if evaluates_at_end(c):
             from dynarm.evaluate import evaluate_run
 
             # auto: an evaluation cut short (files, no results.json) is set aside and run again
-            evaluate_run(run_dir, progress=c["progress"], force=c["resume"] == "auto")
+            results = evaluate_run(stats["run_dir"], progress=c["progress"], force=c["resume"] == "auto")
+        if hc.mode != RunMode.MULTIRUN:  # a sweep's jobs end without it: their lines would interleave
+            from dynarm import next_steps
+
+            next_steps.report(c, stats, results)
     except Exception as e:
         if hc.mode != RunMode.MULTIRUN:
             raise _Escape(e) from None
