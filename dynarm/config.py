@@ -48,7 +48,7 @@ TASKS_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parent
 
 # The version of the run-config layout that new runs write (``config_version``); :func:`migrate`
 # brings an older one to it.
-CONFIG_VERSION = 1
+CONFIG_VERSION = 2
 
 
 def available_tasks() -> list[str]:
@@ -137,6 +137,7 @@ class Reward:
     k_o: NonNegative = 5.0  # k_o: beta's steepness
     success_bonus: Number = 30.0
     collision_penalty: Number = -15.0
+    detour: NonNegative = 0.0  # weight of R_detour (not the paper's), paid after the blend; 0: not paid
 
 
 @dataclass(config=SCHEMA)
@@ -679,9 +680,14 @@ def _to_version_1(c: dict) -> None:
     _fill_algo(c, ("ddpg",), "twin_critics", False)  # one critic, before clipped double Q
 
 
+def _to_version_2(c: dict) -> None:
+    """Version 1: no detour term paid."""
+    _fill_task(c, "reward.detour", 0.0)
+
+
 # MIGRATIONS[v] brings a run config of version v to v + 1, in place. A parameter added to the
 # schema that older runs lack gets a new step here (and CONFIG_VERSION goes up by one).
-MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1,)
+MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1, _to_version_2)
 assert len(MIGRATIONS) == CONFIG_VERSION
 
 

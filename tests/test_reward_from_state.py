@@ -36,7 +36,7 @@ def _d_obs_sampled(q: np.ndarray, centres: np.ndarray, radius: float, height: fl
     return max(best, 0.0)
 
 
-def _expected(info: dict, d_tar_prev: float, cfg: dict) -> dict[str, float]:
+def _expected(info: dict, d_tar_prev: float, tip_prev: np.ndarray, cfg: dict) -> dict[str, float]:
     rw = cfg["reward"]
     tip, target = info["ee_pos"][0].double().numpy(), info["target_pos"][0].double().numpy()
     d_tar = float(np.linalg.norm(tip - target))
@@ -52,6 +52,8 @@ def _expected(info: dict, d_tar_prev: float, cfg: dict) -> dict[str, float]:
         r_avoid = -max(0.0, ((1.0 + d_obs) ** -rw["rho"] - floor) / (1.0 - floor))
     r_done = rw["collision_penalty"] if collision else rw["success_bonus"] if success else 0.0
     r_energy = -float(np.sum(np.tanh(qdot**2)))
+    # the tip's path this step beyond its progress toward the target
+    r_detour = -(float(np.linalg.norm(tip - tip_prev)) - (d_tar_prev - d_tar))
     beta = 1.0 / (1.0 + np.exp(-2.0 * rw["k_o"] * (d_obs - rw["d_b"])))
     if not cfg["adaptive_reward"]:
         reward = r_target + r_avoid + r_done
@@ -59,8 +61,10 @@ def _expected(info: dict, d_tar_prev: float, cfg: dict) -> dict[str, float]:
         reward = beta * (r_target + r_avoid) + (1 - beta) * r_energy + r_done
     else:
         reward = beta * (r_target + r_avoid + r_done) + (1 - beta) * r_energy
+    reward += rw["detour"] * r_detour
     return {"d_tar": d_tar, "d_obs": d_obs, "R_target": r_target, "R_avoid": r_avoid, "R_done": r_done,
-            "R_energy": r_energy, "R_t": r_target + r_avoid + r_done, "beta": beta, "reward": reward}
+            "R_energy": r_energy, "R_detour": r_detour, "R_t": r_target + r_avoid + r_done, "beta": beta,
+            "reward": reward}
 
 
 READINGS = {
@@ -68,6 +72,7 @@ READINGS = {
     "traditional": {"guidance": False, "adaptive_reward": False},
     "R_done outside the blend": {"done_outside_blend": True},
     "bounded R_avoid": {"reward.avoid": "bounded"},
+    "detour paid": {"reward.detour": 4.0},
 }
 
 
@@ -83,19 +88,19 @@ def test_reward_terms_recomputed_from_the_state(reading):
             _, info = env.reset(options={"scenario": torch.tensor([k])})
             # IK alone reaches or hits; random actions spend energy
             env.set_rate(1.0)
-            d_prev = float(info["d_tar"][0])
+            d_prev, tip_prev = float(info["d_tar"][0]), info["ee_pos"][0].double().numpy()
             for _ in range(100):
                 a = ik(env) if k % 2 == 0 else 2 * torch.rand(6, generator=g) - 1
                 _, reward, term, trunc, info = env.step(a)
-                want = _expected(info, d_prev, cfg)
-                for key in ("d_tar", "R_target", "R_done", "R_energy"):
+                want = _expected(info, d_prev, tip_prev, cfg)
+                for key in ("d_tar", "R_target", "R_done", "R_energy", "R_detour"):
                     assert float(info[key][0]) == pytest.approx(want[key], abs=2e-5), key
                 # d_obs and what depends on it: the sampled distance is within 1e-4 m of the exact one
                 for key, tol in (("d_obs", 2e-4), ("R_avoid", 4e-4), ("beta", 2e-3), ("R_t", 5e-4), ("reward", 5e-3)):
                     assert float(info[key][0]) == pytest.approx(want[key], abs=tol), key
                 assert float(reward[0]) == float(info["reward"][0])
                 seen["near"] += want["d_obs"] < cfg["reward"]["d_b"]
-                d_prev = float(info["d_tar"][0])
+                d_prev, tip_prev = float(info["d_tar"][0]), info["ee_pos"][0].double().numpy()
                 if term.any() or trunc.any():
                     seen["success"] += bool(info["success"][0])
                     seen["collision"] += bool(info["collision"][0])

@@ -24,7 +24,7 @@ def _batch(cfg, g):
 
 @pytest.mark.parametrize("switch", [{}, {"ik_orientation": "hold"}, {"ee_only": True}, {"guidance": False},
                                     {"adaptive_reward": False}, {"done_outside_blend": True}, {"guide": "field"},
-                                    {"guide": "residual"}])
+                                    {"guide": "residual"}, {"reward.detour": 2.0}])
 def test_compiled_kernels_equal_eager_batched(switch):
     cfg = load_task_config("DynArmEnv2", switch)
     g = torch.Generator().manual_seed(1)
@@ -41,9 +41,12 @@ def test_compiled_kernels_equal_eager_batched(switch):
         torch.testing.assert_close(b, a, atol=1e-5, rtol=1e-4)  # float32 rounding, amplified by the 6x6 solve
     d_tar, d_obs = m_eager[2], m_eager[3]
     success, collision = d_tar < 0.3, d_obs < 0.02
-    rargs = (d_tar + 0.01, d_tar, d_obs, success, collision, 2 * torch.rand(N, 6, generator=g) - 1)
+    ee = m_eager[1]
+    rargs = (d_tar + 0.01, d_tar, d_obs, success, collision, 2 * torch.rand(N, 6, generator=g) - 1,
+             ee + 0.01 * torch.randn(N, 3, generator=g), ee)
     r_eager, r_fused = eager.reward(*rargs), fused.reward(*rargs)
-    assert r_eager.keys() == r_fused.keys() == {"R_target", "R_avoid", "R_done", "R_energy", "beta", "R_t", "reward"}
+    assert r_eager.keys() == r_fused.keys() == {"R_target", "R_avoid", "R_done", "R_energy", "R_detour", "beta", "R_t",
+                                                "reward"}
     for k in r_eager:
         torch.testing.assert_close(r_fused[k], r_eager[k], atol=2e-6, rtol=1e-5)
     # and the eager kernel is the declared composition of the terms

@@ -166,7 +166,8 @@ def test_terms_batched_equal_the_single_term_functions():
     g = torch.Generator().manual_seed(2)
     state = {"d_tar": 0.5 * torch.rand(N, generator=g), "d_obs": 0.3 * torch.rand(N, generator=g),
              "success": torch.rand(N, generator=g) < 0.2, "collision": torch.rand(N, generator=g) < 0.2,
-             "qdot": 2 * torch.rand(N, 6, generator=g) - 1}
+             "qdot": 2 * torch.rand(N, 6, generator=g) - 1, "ee_prev": torch.rand(N, 3, generator=g),
+             "ee_pos": torch.rand(N, 3, generator=g)}
     d_prev = 0.5 * torch.rand(N, generator=g)
     rw = CFG["reward"]
     t = rewards.terms(state, d_prev, rw)
@@ -176,13 +177,28 @@ def test_terms_batched_equal_the_single_term_functions():
         assert float(t["R_done"][i]) == (-15.0 if state["collision"][i] else 30.0 if state["success"][i] else 0.0)
     assert torch.equal(t["beta"], rewards.beta(state["d_obs"], rw["k_o"], rw["d_b"]))
     assert torch.equal(t["R_energy"], rewards.r_energy(state["qdot"]))
+    assert torch.equal(t["R_detour"], rewards.r_detour(state["ee_prev"], state["ee_pos"], d_prev, state["d_tar"]))
+
+
+def test_the_detour_term_by_hand():
+    """0 straight at the target, minus the excess path otherwise, and paid only at its weight."""
+    target = torch.zeros(1, 3)
+    prev, straight, sideways = torch.tensor([[0.3, 0.0, 0.0]]), torch.tensor([[0.25, 0.0, 0.0]]), torch.tensor([[0.3, 0.04, 0.0]])
+    d = lambda p: (p - target).norm(dim=-1)  # noqa: E731
+    assert float(rewards.r_detour(prev, straight, d(prev), d(straight))) == pytest.approx(0.0, abs=1e-7)
+    # 0.04 m sideways: path 0.04, progress 0.3 - sqrt(0.3^2 + 0.04^2) = -0.002656...
+    assert float(rewards.r_detour(prev, sideways, d(prev), d(sideways))) == pytest.approx(-(0.04 + (0.30265492 - 0.3)), abs=1e-6)
+    assert "R_detour" not in [t.name for t in rewards.reward_table(CFG)]  # the paper's reward pays no detour
+    paid = rewards.reward_table(dict(CFG, reward=dict(CFG["reward"], detour=3.0)))
+    assert [(t.name, t.weight, t.blend) for t in paid if t.name == "R_detour"] == [("R_detour", 3.0, "outside")]
 
 
 def test_the_declared_parameters_reach_each_term():
     g = torch.Generator().manual_seed(3)
     state = {"d_tar": 0.5 * torch.rand(N, generator=g), "d_obs": 0.1 * torch.rand(N, generator=g),
              "success": torch.rand(N, generator=g) < 0.5, "collision": torch.rand(N, generator=g) < 0.3,
-             "qdot": torch.rand(N, 6, generator=g)}
+             "qdot": torch.rand(N, 6, generator=g), "ee_prev": torch.rand(N, 3, generator=g),
+             "ee_pos": torch.rand(N, 3, generator=g)}
     d_prev = 0.5 * torch.rand(N, generator=g)
     rw = dict(CFG["reward"], avoid="bounded", delta=0.07, rho=3.0, d_b=0.06, success_bonus=7.0, collision_penalty=-2.0)
     t = rewards.terms(state, d_prev, rw)
@@ -201,7 +217,7 @@ def test_each_reward_name_has_one_home():
     from dynarm.tools.rerun_scene import REWARD_TERMS
 
     names = [*rewards.TERM_NAMES, rewards.TASK_REWARD, rewards.REWARD]
-    assert list(rewards.RECORDED) == names == [t.name for t in rewards.PAPER_TABLE] + ["R_t", "reward"]
+    assert list(rewards.RECORDED) == names == [t.name for t in rewards.TERMS] + ["R_t", "reward"]
     fields = list(STEP_FIELDS)
     i = fields.index(names[0])
     assert fields[i: i + len(names)] == names  # where the records always had them

@@ -39,6 +39,8 @@ def episode_return(cfg: dict, *, d_tar0: float, steps: int, d_obs: float, speed:
             "d_tar": torch.tensor([d_next]), "d_obs": torch.tensor([0.0 if (last and end == "collision") else d_obs]),
             "success": torch.tensor([last and end == "success"]), "collision": torch.tensor([last and end == "collision"]),
             "qdot": torch.full((1, 6), qdot),
+            # the tip on the straight line to the target (at the origin): no detour
+            "ee_prev": torch.tensor([[d_tar, 0.0, 0.0]]), "ee_pos": torch.tensor([[d_next, 0.0, 0.0]]),
         }
         t = rewards.terms(state, torch.tensor([d_tar]), rw)
         total += float(rewards.compose(table, t, t["beta"])[0])

@@ -261,7 +261,8 @@ class DynArmEnv(BaseEnv):
         frames = measured[1] if measured is not None and torch.equal(measured[0], q) else arm.forward_kinematics(q)
         d_tar, qdot_inv, q_next, qdot = self.kernels.plan(frames, q, a, self.target, self.rate, self._R_hold,
                                                           self._q_min, self._q_max, self.obstacle_pos, self.obstacle_vel)
-        self._executed = {"q": q, "action": a, "qdot_inv": qdot_inv, "qdot": qdot, "d_tar": d_tar}
+        self._executed = {"q": q, "action": a, "qdot_inv": qdot_inv, "qdot": qdot, "d_tar": d_tar,
+                          "ee": arm.ee_position(frames)}
         if c["dynamic_obstacles"]:
             self.obstacle_motion.resample(self._rand(self.num_envs, 4))
             path = self.obstacle_motion.plan(self._sim_steps_per_control, 1.0 / self.sim_freq, fold=self.kernels.fold)
@@ -321,12 +322,12 @@ class DynArmEnv(BaseEnv):
         """Each reward term, ``beta`` and the totals of :func:`~dynarm.task.rewards.with_totals`
         into ``info``; returns the composition by :attr:`reward_table`."""
         if self._executed is None:  # a reset: nothing earned yet, beta of the start
-            terms = rewards.terms(info, info["d_tar"], self.cfg["reward"])
+            terms = rewards.terms({**info, "ee_prev": info["ee_pos"]}, info["d_tar"], self.cfg["reward"])
             terms.update({k: torch.zeros_like(terms[k]) for k in rewards.TERM_NAMES})
             terms = rewards.with_totals(terms, self.reward_table)
         else:
             terms = self.kernels.reward(self._executed["d_tar"], info["d_tar"], info["d_obs"], info["success"],
-                                        info["collision"], info["qdot"])
+                                        info["collision"], info["qdot"], self._executed["ee"], info["ee_pos"])
         info.update(terms)
         return info[rewards.REWARD]
 

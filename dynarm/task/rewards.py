@@ -2,7 +2,8 @@
 (:data:`PAPER_TABLE`: name, function, parameters, weight, share), and the table that says how
 a task config composes them. The env, the step records and the replay take the names from here.
 
-All arguments are batched tensors of shape (N,) (``qdot`` is (N, 6)); parameters come
+All arguments are batched tensors of shape (N,) (``qdot`` and the tip positions ``ee`` are (N, 6)
+and (N, 3)); parameters come
 from the task config's ``reward`` block. Signs the paper's text leaves ambiguous are read
 as: approaching pays, obstacles and energy cost (docs/reading.md).
 """
@@ -47,6 +48,13 @@ def r_done(success: torch.Tensor, collision: torch.Tensor, success_bonus: float,
 def r_energy(qdot: torch.Tensor) -> torch.Tensor:
     """Energy cost of the executed joint velocities, each joint's share bounded by tanh."""
     return -torch.tanh(qdot**2).sum(dim=-1)
+
+
+def r_detour(ee_prev: torch.Tensor, ee: torch.Tensor, d_tar_prev: torch.Tensor, d_tar: torch.Tensor) -> torch.Tensor:
+    """Minus the tip's path this step beyond its progress toward the target (m): 0 for a step
+    straight at the target, never positive (a triangle inequality) up to rounding. Not the
+    paper's: an option (``reward.detour``, its weight) against the wide detours of learned paths."""
+    return -((ee - ee_prev).norm(dim=-1) - (d_tar_prev - d_tar))
 
 
 def beta(d_obs: torch.Tensor, k_o: float, d_b: float) -> torch.Tensor:
@@ -102,26 +110,30 @@ R_DONE = RewardTerm("R_done", 1.0, "beta", r_done, ("success", "collision"),
                     "terminal term: +30 success, -15 collision, else 0")
 R_ENERGY = RewardTerm("R_energy", 1.0, "energy", r_energy, ("qdot",), _no_params,
                       "energy penalty term, -sum tanh(qdot^2)")
+R_DETOUR = RewardTerm("R_detour", 0.0, "outside", r_detour, ("ee_prev", "ee_pos", "d_tar_prev", "d_tar"),
+                      description="detour term, -(tip path - progress to the target) this step (m); paid with weight reward.detour")
 # The paper's reward (eq. 14): beta * R_t + (1 - beta) * R_energy, R_t the sum of the beta terms.
-# Every variant computes and records all four; reward_table says which it pays, and how.
 PAPER_TABLE: tuple[RewardTerm, ...] = (R_TARGET, R_AVOID, R_DONE, R_ENERGY)
-TERM_NAMES = tuple(t.name for t in PAPER_TABLE)
+# Every variant computes and records every term; reward_table says which it pays, and how.
+TERMS: tuple[RewardTerm, ...] = (*PAPER_TABLE, R_DETOUR)
+TERM_NAMES = tuple(t.name for t in TERMS)
 # The totals each step records beside the terms: the paper's task reward R_t and what the learner gets.
 TASK_TERMS = tuple(t for t in PAPER_TABLE if t.blend == "beta")
 TASK_REWARD = "R_t"
 REWARD = "reward"
 RECORDED: dict[str, str] = {  # name -> description of every reward value a step records, in record order
-    **{t.name: t.description for t in PAPER_TABLE},
+    **{t.name: t.description for t in TERMS},
     TASK_REWARD: " + ".join(t.name for t in TASK_TERMS),
     REWARD: "reward given to the learner (beta blend or R_t, per variant)",
 }
 
 
 def terms(state: dict[str, torch.Tensor], d_tar_prev: torch.Tensor, rw: dict) -> dict[str, torch.Tensor]:
-    """Every term of :data:`PAPER_TABLE` and ``beta`` of one step from the env's state after it
-    (``d_tar``, ``d_obs``, ``success``, ``collision``, the executed ``qdot``) and ``d_tar`` before it."""
+    """Every term of :data:`TERMS` and ``beta`` of one step from the env's state after it
+    (``d_tar``, ``d_obs``, ``success``, ``collision``, the executed ``qdot``, the tip ``ee_pos``
+    and the tip before it ``ee_prev``) and ``d_tar`` before it."""
     state = {**state, "d_tar_prev": d_tar_prev}
-    out = {t.name: t.func(*(state[k] for k in t.inputs), **t.params(rw)) for t in PAPER_TABLE}
+    out = {t.name: t.func(*(state[k] for k in t.inputs), **t.params(rw)) for t in TERMS}
     out["beta"] = beta(state["d_obs"], rw["k_o"], rw["d_b"])
     return out
 
@@ -130,13 +142,17 @@ def reward_table(cfg: dict) -> tuple[RewardTerm, ...]:
     """The reward of task config ``cfg``, declared: the terms it pays, each with its share.
 
     Adaptive reward: :data:`PAPER_TABLE`; ``done_outside_blend`` moves R_done after the
-    blend. Traditional: ``R_t`` alone (the beta terms, added outside any blend).
+    blend. Traditional: ``R_t`` alone (the beta terms, added outside any blend). Either way a
+    ``reward.detour`` weight above 0 adds R_detour after the blend, at that weight.
     """
     if not cfg["adaptive_reward"]:
-        return tuple(replace(t, blend="outside") for t in TASK_TERMS)
-    if cfg["done_outside_blend"]:
-        return tuple(replace(t, blend="outside") if t is R_DONE else t for t in PAPER_TABLE)
-    return PAPER_TABLE
+        table = tuple(replace(t, blend="outside") for t in TASK_TERMS)
+    elif cfg["done_outside_blend"]:
+        table = tuple(replace(t, blend="outside") if t is R_DONE else t for t in PAPER_TABLE)
+    else:
+        table = PAPER_TABLE
+    detour = cfg["reward"]["detour"]
+    return table + (replace(R_DETOUR, weight=detour),) if detour > 0 else table
 
 
 def with_totals(values: dict, table: tuple[RewardTerm, ...]) -> dict:
