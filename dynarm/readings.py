@@ -4,7 +4,7 @@ Each is a Hydra config of the ``reading`` group (``dynarm/conf/reading/<name>.ya
 run key ``reading`` and the task parameters it sets), chosen with ``reading=<name>`` on
 the trainer's command line; :func:`task_overrides` gives the same parameters to
 ``make_env`` or ``gym.make``. What each reading means and why: docs/reading.md and
-docs/traditional.md.
+docs/experiments/traditional.md.
 """
 
 from __future__ import annotations

@@ -16,6 +16,7 @@ from omegaconf import OmegaConf
 
 from dynarm import config, rundir
 from dynarm.config import ConfigError, load_task_config, migrate
+from fixtures import FIXTURE_RUNS
 
 RUNS = Path(__file__).resolve().parent.parent / "results" / "runs"
 COMMITTED = sorted(RUNS.rglob("config.yaml"))
@@ -122,7 +123,7 @@ def test_the_tasks_are_the_base_task_and_its_overrides():
     assert env2["dynamic_obstacles"] is True and env2["train_episodes"] == 10000
     # every value, type and key as the first paper run recorded them (its task and its
     # evaluation's: tasks/*.yaml then), and its migration the keys added since
-    run = migrate(yaml.safe_load((RUNS / "issue8-env1" / "DynArmEnv1-sac-improved-s0" / "config.yaml").read_text()))
+    run = migrate(yaml.safe_load((FIXTURE_RUNS / "DynArmEnv1-sac-improved-s0" / "config.yaml").read_text()))
     assert (as_json(run["task"]), as_json(run["eval"]["task_config"])) == (as_json(env1), as_json(env2))
 
 

@@ -16,6 +16,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import synthetic
+from fixtures import FIXTURE_RUNS
 from synthetic import EpisodeSpec, learning_curve, set_keys, write_run
 
 from dynarm import rundir
@@ -28,8 +29,8 @@ from dynarm.tools.stats import aggregate, improvement, run_stats
 torch.set_num_threads(1)
 
 RUNS = Path(__file__).resolve().parent.parent / "results" / "runs"
-PAPER_RUN = RUNS / "issue9" / "DynArmEnv1-sac-traditional-s0"  # the paper reading at every default
-REACHABLE_RUN = RUNS / "issue9" / "DynArmEnv1-reachable-sac-improved-s0"
+PAPER_RUN = FIXTURE_RUNS / "DynArmEnv1-sac-traditional-s0"  # the paper reading at every default
+REACHABLE_RUN = FIXTURE_RUNS / "DynArmEnv1-reachable-sac-improved-s0"
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ import copy
 import numpy as np
 import pytest
 import torch
+from fixtures import FIXTURE_RUNS
 
 from dynarm import arm
 from dynarm.config import ConfigError, apply_overrides, load_task_config, migrate
@@ -125,7 +126,7 @@ def test_unknown_set_and_broken_suite_file_are_one_line_errors(tmp_path):
 def test_evaluate_cli_refuses_an_unknown_set(capsys):
     from dynarm import evaluate
 
-    assert evaluate.main(["results/runs/issue8-env1/DynArmEnv1-sac-improved-s0", "--set", "nope"]) == 2
+    assert evaluate.main([str(FIXTURE_RUNS / "DynArmEnv1-sac-improved-s0"), "--set", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: unknown scenario set")
 
@@ -234,9 +235,9 @@ def test_old_run_configs_read_with_the_keys_they_lacked():
     assert migrated["task"] == migrated["eval"]["task_config"] == cfg
     from dynarm import rundir
 
-    c = rundir.load_config("results/runs/issue8-env1/DynArmEnv1-sac-improved-s0")
+    c = rundir.load_config(str(FIXTURE_RUNS / "DynArmEnv1-sac-improved-s0"))
     assert c["reading"] == "paper" and c["task"]["reward"]["avoid"] == "paper"
-    older = rundir.load_config("results/runs/issue10-before/DynArmEnv1-sac-improved-s7")  # before compile and record
+    older = rundir.load_config(FIXTURE_RUNS / "DynArmEnv1-sac-improved-s7")  # before compile and record
     assert older["compile"] is False and older["record"] is True
 
 
@@ -377,7 +378,7 @@ def test_varied_reading_varies_the_training_scenes_and_keeps_the_collision_penal
 def test_a_policy_exported_before_the_ensemble_networks_loads_as_the_same_function():
     from dynarm import load_policy
 
-    path = "results/runs/issue10-before/DynArmEnv1-sac-improved-s7/policy.pt"
+    path = FIXTURE_RUNS / "DynArmEnv1-sac-improved-s7" / "policy.pt"
     p = torch.load(path, weights_only=True)["actor"]
     obs = torch.randn(16, 12, generator=torch.Generator().manual_seed(0))
     h = torch.relu(obs @ p["trunk.0.weight"].T + p["trunk.0.bias"])
@@ -399,7 +400,7 @@ def test_per_trial_results_of_the_suite_agree_with_the_aggregates_and_meet_scene
     from dynarm.head_to_head import compare_trials
 
     run = tmp_path / "DynArmEnv1-sac-traditional-s0"
-    shutil.copytree("results/runs/issue9/DynArmEnv1-sac-traditional-s0", run, ignore=shutil.ignore_patterns("suite"))
+    shutil.copytree(FIXTURE_RUNS / "DynArmEnv1-sac-traditional-s0", run, ignore=shutil.ignore_patterns("suite"))
     base = evaluate_baselines(["crossing"], tmp_path / "baselines", trials=K, progress=False)["crossing"]
     mine = evaluate_run(run, sets=["crossing"], trials=K, progress=False, baselines_dir=tmp_path / "baselines")["crossing"]
     # the files hold what was returned (each per-trial field on one line)

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from fixtures import FIXTURE_RUNS
 from test_replay import link_poses, read_rrd
 
 from dynarm.tools import rerun_scene, watch
@@ -18,7 +19,7 @@ from dynarm.tools import rerun_scene, watch
 rr = pytest.importorskip("rerun")
 torch.set_num_threads(1)
 
-RUN = Path(__file__).resolve().parents[1] / "results" / "runs" / "issue8-env1" / "DynArmEnv1-sac-improved-s0"
+RUN = FIXTURE_RUNS / "DynArmEnv1-sac-improved-s0"
 needs_run = pytest.mark.skipif(not (RUN / "policy.pt").is_file(), reason=f"{RUN} not present")
 
 

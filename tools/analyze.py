@@ -21,7 +21,7 @@ Runs are pooled only within one training setting (reading and changed options, e
 ``paper, between``; ``dynarm.tools.settings.setting_of``), shown as each table's Setting column.
 ``--setting LABEL`` (repeatable) keeps only the runs of that setting, so that a protocol's
 figures are not crowded by every ablation (the Table 3 matrix's settings and command:
-docs/matrix.md).
+docs/experiments/matrix.md).
 
 Exit status: 0 all inputs read; 2 bad input: nothing to analyse or bad arguments (one
 ``error:`` line, nothing written), or results written but some inputs could not be read

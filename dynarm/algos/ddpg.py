@@ -20,7 +20,7 @@ DDPG; and ``twin_critics``, on), all fields of `DDPGConfig`:
                                   target takes the smaller of the two target critics, and the
                                   actor ascends the first (TD3's rule, Fujimoto et al. 2018;
                                   no target-policy smoothing or delay). On because with one
-                                  critic its Q diverged on this task (docs/matrix.md: DDPG's
+                                  critic its Q diverged on this task (docs/experiments/matrix.md: DDPG's
                                   critic diverges)
 
 Actor: deterministic, tanh output in [-1, 1]. Two critics Q1, Q2 (one without

@@ -1,6 +1,6 @@
 # @package _global_
 # A second reading of the task under which exploration can find the target
-# (docs/traditional.md says why the paper reading gives a traditional agent no chance).
+# (docs/experiments/traditional.md says why the paper reading gives a traditional agent no chance).
 # The same for every variant: `python -m dynarm.train task=DynArmEnv1 reading=reachable variant=...`.
 reading: reachable
 task:

@@ -1,6 +1,6 @@
 # @package _global_
 # The paper's task, trained on scenes that vary so that a policy learns to avoid rather than
-# follow one route (docs/avoidance.md). The same for every variant:
+# follow one route (docs/experiments/avoidance.md). The same for every variant:
 # `python -m dynarm.train task=DynArmEnv2 reading=varied variant=...`.
 reading: varied
 task:
