@@ -44,3 +44,11 @@ def test_no_run_is_a_one_line_error(tmp_path, capsys):
     assert run_status.main([str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:")
+
+
+def test_the_matrix_page_holds_the_table_the_committed_runs_give():
+    """docs/experiments/matrix.md's status table is generated: rerun the command it names after
+    committing a run."""
+    root = Path(__file__).resolve().parents[1]
+    table = run_status.status_table(run_status.find_runs([root / "results" / "runs" / "matrix"])[0])
+    assert table in (root / "docs" / "experiments" / "matrix.md").read_text()
