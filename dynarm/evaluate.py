@@ -57,12 +57,17 @@ def evaluate_run(run_dir: Path, *, trials: int | None = None, rate: float | None
     torch.set_num_threads(c["torch_threads"])
     device = torch.device(c["device"])
     agent = rundir.load_agent(run_dir, c, obs_dim(c["task"]), device)
-    mcap_dir = run_dir / "mcap"
-    existing = sorted(mcap_dir.glob("eval-*.mcap"))
-    if existing:
-        if not force:
-            raise ConfigError(f"{run_dir} already has an evaluation ({len(existing)} file(s)); --force sets it aside and evaluates again")
-        rundir.set_aside(existing, "replaced-eval")
+    mcap_dir, out = run_dir / "mcap", run_dir / "eval"
+    # An earlier evaluation is its recording and its results (an exported run has the results alone).
+    recorded = sorted(mcap_dir.glob("eval-*.mcap"))
+    written = [p for p in (out / "results.json", out / "results.md") if p.is_file()]
+    if (recorded or written) and not force:
+        names = ", ".join(str(p.relative_to(run_dir)) for p in (*written, *recorded)[:3])
+        more = f" and {len(recorded) + len(written) - 3} more" if len(recorded) + len(written) > 3 else ""
+        raise ConfigError(f"{run_dir} already has an evaluation ({names}{more}); "
+                          "--force sets it aside and evaluates again")
+    for files in (recorded, written):
+        rundir.set_aside(files, "replaced-eval")
 
     task = c["eval"]["task_config"]
     env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task,
@@ -77,7 +82,6 @@ def evaluate_run(run_dir: Path, *, trials: int | None = None, rate: float | None
     results = table3(summaries)
     results.update(run=run_dir.name, trials=trials, rate=rate, eval_task=task["name"],
                    scenario_seed=task["eval"]["scenario_seed"])
-    out = run_dir / "eval"
     out.mkdir(exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=2))
     (out / "results.md").write_text(results_markdown(results))
@@ -191,13 +195,20 @@ def evaluate_sets(run_dir: Path, c: dict, sets: list[str], *, trials: int | None
     out = run_dir / "suite"
     done = [s.name for s in chosen if (out / f"{s.name}.json").exists()]
     if done and not force:
-        raise ConfigError(f"{run_dir} already has suite results for {', '.join(done)}; --force replaces them")
+        raise ConfigError(f"{run_dir} already has suite results for {', '.join(done)}; --force sets them aside "
+                          "and evaluates again")
+    # summary.md covers every set evaluated: rewriting it for a new set also needs --force
+    if (out / "summary.md").is_file() and not force:
+        raise ConfigError(f"{out / 'summary.md'} exists (the table of the sets evaluated so far); "
+                          "--force sets it aside and writes it anew with these sets")
     torch.set_num_threads(c["torch_threads"])
     device = torch.device(c["device"])
     agent = rundir.load_agent(run_dir, c, obs_dim(c["task"]), device)
     env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task,
                    compile=c["compile"])
     env.set_rate(rate)
+    rundir.set_aside([p for p in (*(out / f"{s.name}.json" for s in chosen), out / "summary.md") if p.is_file()],
+                     "replaced-suite")
     out.mkdir(exist_ok=True)
     results = {}
     for scenario_set in chosen:
@@ -232,10 +243,11 @@ def baseline_task_config() -> dict:
     return {**load_task_config("DynArmEnv2"), "guidance": False, "adaptive_reward": False}
 
 
-def evaluate_baselines(sets: list[str], out: Path, *, trials: int | None = None, progress: bool = True) -> dict:
+def evaluate_baselines(sets: list[str], out: Path, *, trials: int | None = None, progress: bool = True,
+                       force: bool = False) -> dict:
     """The no-training controllers of :mod:`dynarm.baselines` on each named set:
     ``<out>/<set>.json`` ({controllers: {name: results and ``per_trial``}}), reused by every
-    run's suite table."""
+    run's suite table. A set's file that exists is refused, or with ``force`` set aside."""
     from dynarm.baselines import BASELINES, make_controller
     from dynarm.recording import NullRecorder
     from dynarm.task import make_env
@@ -246,8 +258,10 @@ def evaluate_baselines(sets: list[str], out: Path, *, trials: int | None = None,
     torch.set_num_threads(1)
     task = baseline_task_config()
     chosen = [get_set(name, task) for name in sets]
-    env = make_env("DynArmEnv2", task_config=task)
     out = Path(out)
+    earlier = [out / f"{s.name}.json" for s in chosen if (out / f"{s.name}.json").is_file()]
+    rundir.set_aside(earlier, "replaced-baselines", force=force)  # without force: refused, before any work
+    env = make_env("DynArmEnv2", task_config=task)
     out.mkdir(parents=True, exist_ok=True)
     results = {}
     for scenario_set in chosen:
@@ -324,7 +338,10 @@ def suite_markdown(run: str, results: dict, baselines: dict) -> str:
     return "\n".join(lines) + "\n\n" + head_to_head_markdown(results, baselines)
 
 
-BASELINES_DIR = Path("results/suite/baselines")  # where --baselines writes and the suite tables read them
+# Where --baselines writes and the suite tables read them. Committed results, not a cache: no
+# command refreshes them on its own (a policy's suite evaluation only reads them), and
+# --baselines replaces an existing set's file only with --force, setting the old one aside.
+BASELINES_DIR = Path("results/suite/baselines")
 
 
 @cli.entry_point()
@@ -339,14 +356,16 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--baselines-dir", type=Path, default=BASELINES_DIR, help=f"default: {BASELINES_DIR}")
     p.add_argument("--trials", type=int, default=None, help="default: the run's eval.trials, or the suite's (500)")
     p.add_argument("--rate", type=float, default=None, help="guidance rate in evaluation (default: the run's eval.rate, 1)")
-    p.add_argument("--force", action="store_true", help="set an earlier evaluation aside and evaluate again")
+    p.add_argument("--force", action="store_true",
+                   help="set an earlier evaluation (or baselines' results) aside and evaluate again")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     from dynarm.task.suite import set_names
 
     sets = set_names() if a.suite else a.sets
     if a.baselines:
-        evaluate_baselines(sets or set_names(), a.baselines_dir, trials=a.trials, progress=not a.no_progress)
+        evaluate_baselines(sets or set_names(), a.baselines_dir, trials=a.trials, progress=not a.no_progress,
+                           force=a.force)
     elif not a.run_dirs:
         raise ConfigError("name a run directory (or --baselines)")
     for run_dir in a.run_dirs:

@@ -360,11 +360,19 @@ def check_files(run_dir: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- recorded files
-def set_aside(files: list[Path], why: str) -> None:
-    """Move recorded files into ``set-aside-<why>-<time>/`` beside them instead of deleting them."""
+def set_aside(files: list[Path], why: str, *, force: bool = True, under: Path | None = None) -> Path | None:
+    """Move written files (or directories) into a new ``set-aside-<why>-<time>/`` in ``under``
+    (default: the first one's folder) instead of deleting or overwriting them; the folder, or
+    None when ``files`` is empty. ``force=False``: refuse instead (a RunDirError naming them,
+    pointing at ``--force``), so that a command never replaces what an earlier one wrote."""
+    files = [Path(p) for p in files]
     if not files:
-        return
-    stem = files[0].parent / f"set-aside-{why}-{time.strftime('%Y%m%d-%H%M%S')}"
+        return None
+    if not force:
+        names = ", ".join(str(p) for p in files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")
+        raise RunDirError(f"{names} {'exists' if len(files) == 1 else 'exist'}; --force sets "
+                          f"{'it' if len(files) == 1 else 'them'} aside ({why}) and writes anew")
+    stem = Path(under if under is not None else files[0].parent) / f"set-aside-{why}-{time.strftime('%Y%m%d-%H%M%S')}"
     dest, k = stem, 1
     while dest.exists():  # never move a file onto an earlier set-aside one
         k += 1
@@ -372,4 +380,5 @@ def set_aside(files: list[Path], why: str) -> None:
     dest.mkdir(parents=True)
     for p in files:
         shutil.move(str(p), dest / p.name)
-    print(f"note: moved {len(files)} MCAP file(s) to {dest} ({why})", file=sys.stderr)
+    print(f"note: moved {len(files)} file(s) to {dest} ({why})", file=sys.stderr)
+    return dest

@@ -6,7 +6,8 @@ tables and figures, without the MCAP: ``python -m dynarm.tools.analyze results/r
 path figure can show only the first ``dynarm.tools.export.PATH_SCENARIOS`` scenarios
 (``--scenario``); an export from before ``eval_trials.csv`` gives its training statistics
 and figures only (a warning). Datasets and exports mix. Writes into ``--out`` (created;
-files of the same name are replaced, nothing else is touched):
+if it holds any of these files already, refused unless ``--force``, which first moves every one
+of them into ``<out>/set-aside-replaced-analysis-<time>/``; nothing else is touched):
 
 * ``table3_paper.md/.csv``: its rows in the paper's own setting (trained on DynArmEnv2);
 * ``table3.md/.csv`` (paper Table 3 layout, paper values beside ours), ``runs.md/.csv``,
@@ -41,15 +42,23 @@ from pathlib import Path
 import polars as pl
 import torch
 
-from dynarm import cli
+from dynarm import cli, rundir
 from dynarm.scene_msgs import scene_task_config
 
-from .figures import path_figures, training_figures
+from .figures import FIGURE_FILES, path_figures, training_figures
 from .load import Dataset, load
 from .mcap_file import TABLES, LoadError
 from .stats import ConvergenceParams, aggregate, improvement, run_stats
-from .suite_table import write_suite
-from .tables import write_tables
+from .suite_table import SUITE_FILES, write_suite
+from .tables import TABLE_FILES, write_tables
+
+REPORT_FILE = "load_report.txt"
+
+
+def earlier_output(out: Path) -> list[Path]:
+    """The files in ``out`` that an analysis writes (of any task or scenario), there already."""
+    names = (*TABLE_FILES, *SUITE_FILES, REPORT_FILE, *(f.format(task="*", k="*") for f in FIGURE_FILES.values()))
+    return sorted({p for name in names for p in Path(out).glob(name) if p.is_file()})
 
 
 def only_settings(ds: Dataset, settings: set[str]) -> Dataset:
@@ -84,10 +93,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--setting", action="append", default=None, metavar="LABEL",
                     help="only the runs of this training setting, as the tables' Setting column labels it "
                          "(e.g. varied); repeat for several (default: every run)")
+    ap.add_argument("--force", action="store_true",
+                    help="set aside the tables and figures an earlier analysis wrote into --out, and write anew")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
     if args.window < 1 or not (0 < args.band < 1) or args.reps < 1:
         raise cli.BadInput("--window must be >= 1, --band in (0, 1), --reps >= 1")
+    earlier = earlier_output(args.out)
+    if earlier and not args.force:  # before the work: a refusal costs nothing
+        raise cli.BadInput(f"{args.out} holds an earlier analysis ({', '.join(p.name for p in earlier[:3])}"
+                           + (f" and {len(earlier) - 3} more" if len(earlier) > 3 else "")
+                           + "); --force sets it aside and writes anew, or choose another --out")
     params = ConvergenceParams(window=args.window, band=args.band)
 
     with warnings.catch_warnings():
@@ -107,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         if missing:
             raise cli.BadInput(f"no run has the setting {missing[0]!r}; the settings here: {'; '.join(known)}")
         ds = only_settings(ds, set(args.setting))
+    rundir.set_aside(earlier, "replaced-analysis")  # the inputs are readable: the old output makes way
     # The suite's results are small JSON files, in datasets and in exported runs alike.
     suite_written = write_suite(args.runs, args.out, args.baselines_dir, args.setting)
     for e in ds.errors:
@@ -137,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
                   for name, info in ds.infos.items()}
         written += path_figures(ev_steps, ds.episodes.filter(pl.col("split") == "eval"), out, args.scenario, radius,
                                 {name: info.eval_task for name, info in ds.infos.items()})
-    report = out / "load_report.txt"
+    report = out / REPORT_FILE
     lines = [f"runs: {len(ds.infos)} ({', '.join(sorted(ds.infos))})"]
     lines += [f"error: {e}" for e in ds.errors] + [f"warning: {w}" for w in ds.warnings] + [f"note: {n}" for n in notes]
     report.write_text("\n".join(lines) + "\n")

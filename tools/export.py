@@ -22,8 +22,10 @@ Writes ``<out>/<run>/``:
 
 ``dynarm.tools.load`` reads such a directory as it reads a dataset, so ``python -m
 dynarm.tools.analyze results/runs`` works without the MCAP. Everything is read before
-anything is written; an existing export of the same run is refused (``--force`` replaces it,
-keeping its ``suite/`` results unless the dataset has its own).
+anything is written; an existing export of the same run is refused (``--force`` sets it
+aside, whole, in ``<out>/<run>/set-aside-replaced-export-<time>/``, and keeps its ``suite/``
+results unless the dataset has its own). Folders that commands set aside in the dataset's
+``eval/`` and ``suite/`` are not exported.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ TRIAL_COLUMNS = ("file_index", "scenario", "env", "episode", "return", "length",
 PATH_COLUMNS = ("file_index", "scenario", "env", "episode", "step", "q", "ee_pos", "obstacle_pos", "target_pos")
 PATH_SCENARIOS = 4  # the path figure's default is the smallest scenario; a few more for --scenario (~13 KB each)
 PATH_DECIMALS = 4
+SET_ASIDE = shutil.ignore_patterns("set-aside-*")  # what commands moved aside is the dataset's record, not a result
 
 
 def eval_tables(ds) -> tuple[pl.DataFrame, pl.DataFrame]:
@@ -72,7 +75,7 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
         raise rundir.RunDirError(f"{run} has not finished training (no checkpoints/final_agent.pt)")
     dest = Path(out) / run.name
     if dest.exists() and not force:
-        raise rundir.RunDirError(f"{dest} exists; --force replaces it")
+        raise rundir.RunDirError(f"{dest} exists; --force sets it aside and exports again")
     # Everything is read before anything is written: a bad run leaves an earlier export whole.
     with rundir.reading(agent_path):
         actor = torch.load(agent_path, map_location="cpu", weights_only=True)["actor"]
@@ -88,7 +91,7 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     tmp.mkdir(parents=True)
     shutil.copy2(run / "config.yaml", tmp / "config.yaml")
     if (run / "eval").is_dir():
-        shutil.copytree(run / "eval", tmp / "eval")
+        shutil.copytree(run / "eval", tmp / "eval", ignore=SET_ASIDE)
     episodes.write_csv(tmp / EXPORT_FILES["train", "episodes"], float_precision=5)
     metrics.write_csv(tmp / EXPORT_FILES["train", "metrics"], float_precision=5)
     # floats in their shortest exact form: the statistics of the export are the dataset's
@@ -101,10 +104,10 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     # (when it was evaluated there), else those an earlier export already holds.
     for suite in (run / "suite", dest / "suite"):
         if suite.is_dir():
-            shutil.copytree(suite, tmp / "suite")
+            shutil.copytree(suite, tmp / "suite", ignore=SET_ASIDE)
             break
-    if dest.exists():
-        shutil.rmtree(dest)
+    if dest.exists():  # inside the new export: the run finders do not look into a run directory
+        rundir.set_aside([dest], "replaced-export", under=tmp)
     tmp.rename(dest)
     return dest
 
@@ -129,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("results/runs"))
     p.add_argument("--commit", default=None,
                    help="the commit the run ran on (default: the run's commit.txt, written when it started)")
-    p.add_argument("--force", action="store_true", help="replace an existing export")
+    p.add_argument("--force", action="store_true", help="set an existing export aside and export again")
     p.add_argument("--skip-existing", action="store_true",
                    help="leave runs already exported, and runs not finished, as they are (for a sweep's directory)")
     a = p.parse_args(argv)

@@ -181,6 +181,11 @@ def _smoothing_note(train: pl.DataFrame, params: ConvergenceParams) -> str:
             f"band: 95 % bootstrap CI of that mean (none\u00a0for\u00a0n=1)")  # no-break spaces: the wrap keeps it whole
 
 
+# The files the figures go to, per task (and scenario); ``task="*", k="*"`` gives their globs.
+FIGURE_FILES = {"returns": "fig7_returns_{task}.png", "success": "success_rate_{task}.png",
+                "rate_beta": "rate_beta_{task}.png", "paths": "fig9_paths_{task}_scenario{k}.png"}
+
+
 def training_figures(episodes: pl.DataFrame, out: Path, params: ConvergenceParams = ConvergenceParams()) -> list[Path]:
     """Figure 7 (returns), success rate, and rate/β over training, one file each per task."""
     out = Path(out)
@@ -192,15 +197,15 @@ def training_figures(episodes: pl.DataFrame, out: Path, params: ConvergenceParam
         note = _smoothing_note(t, params)
         written.append(_curves_figure(t, task, [("return", "episode return (sum of rewards)", 1.0, True)],
                                       f"Training return (Figure 7); {note}", params,
-                                      out / f"fig7_returns_{_safe(task)}.png"))
+                                      out / FIGURE_FILES["returns"].format(task=_safe(task))))
         written.append(_curves_figure(t, task, [("success", "success rate (%)", 100.0, True)],
                                       f"Training success rate; {note}", params,
-                                      out / f"success_rate_{_safe(task)}.png"))
+                                      out / FIGURE_FILES["success"].format(task=_safe(task))))
         written.append(_curves_figure(t, task, [("rate", "guidance rate (0 = IK only, 1 = policy only)", 1.0, False),
                                                 ("beta_mean", "β, episode mean (1 = task reward only)", 1.0, True)],
                                       f"Exploration-guidance rate (per episode, unsmoothed) and adaptive-reward β "
                                       f"over training; β: {note}",
-                                      params, out / f"rate_beta_{_safe(task)}.png"))
+                                      params, out / FIGURE_FILES["rate_beta"].format(task=_safe(task))))
     return written
 
 
@@ -283,7 +288,7 @@ def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Pat
         # room for the legend and the title in inches (as a one-row figure has), however many rows
         h = fig.get_figheight()
         fig.tight_layout(rect=(0, (0.175 * rows + 0.1) / h, 1, 1 - 0.35 / h))
-        path = out / f"fig9_paths_{_safe(task)}_scenario{k}.png"
+        path = out / FIGURE_FILES["paths"].format(task=_safe(task), k=k)
         fig.savefig(path)
         plt.close(fig)
         written.append(path)

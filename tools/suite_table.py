@@ -36,11 +36,13 @@ ALGO_ORDER = {"sac": 0, "ddpg": 1}
 
 
 def _run_dirs(roots: list[str]) -> list[Path]:
-    """Run directories with suite results under ``roots`` (runs themselves or folders of runs, any depth)."""
+    """Run directories with suite results under ``roots`` (runs themselves or folders of runs, any
+    depth), not counting what a command set aside (``set-aside-*/``: an earlier export, say)."""
     found = set()
     for root in roots:
         for p in Path(root).glob("**/suite/*.json"):
-            found.add(p.parent.parent)
+            if not any(part.startswith("set-aside-") for part in p.relative_to(root).parts):
+                found.add(p.parent.parent)
     return sorted(found)
 
 
@@ -194,6 +196,9 @@ def _set_order(df: pl.DataFrame, baselines: dict) -> list[str]:
     return [s for s in known if s in present] + sorted(present - set(known))
 
 
+SUITE_FILES = ("suite.md", "suite.csv")  # what write_suite writes into its out
+
+
 def write_suite(roots: list[str], out: Path, baselines_dir: Path, settings: Iterable[str] | None = None) -> list[Path]:
     """``suite.md`` and ``suite.csv`` in ``out`` (nothing when no run or baseline has suite results);
     with ``settings``, only the runs of those training settings (labelled among all of ``roots``)."""
@@ -206,9 +211,10 @@ def write_suite(roots: list[str], out: Path, baselines_dir: Path, settings: Iter
     if not df.height and not baselines:
         return []
     out.mkdir(parents=True, exist_ok=True)
-    (out / "suite.md").write_text(suite_summary(df, baselines))
-    df.write_csv(out / "suite.csv", float_precision=3)
-    return [out / "suite.md", out / "suite.csv"]
+    md, csv = (out / name for name in SUITE_FILES)
+    md.write_text(suite_summary(df, baselines))
+    df.write_csv(csv, float_precision=3)
+    return [md, csv]
 
 
 def baselines_markdown(baselines: dict) -> str:

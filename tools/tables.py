@@ -454,6 +454,10 @@ def write_csv(df: pl.DataFrame, path: Path) -> Path:
     return path
 
 
+TABLE_NAMES = ("table3", "table3_paper", "runs", "aggregate", "improvement")
+TABLE_FILES = tuple(f"{name}.{ext}" for name in TABLE_NAMES for ext in ("md", "csv"))  # what write_tables writes
+
+
 def write_tables(per_run: pl.DataFrame, agg: pl.DataFrame, poi: pl.DataFrame, out: Path,
                  params: ConvergenceParams, reps: int) -> list[Path]:
     """Write table3 / runs / aggregate / improvement as .md and .csv; return the paths."""
@@ -461,13 +465,13 @@ def write_tables(per_run: pl.DataFrame, agg: pl.DataFrame, poi: pl.DataFrame, ou
     out.mkdir(parents=True, exist_ok=True)
     t3 = table3_beside_paper(per_run, params, agg)
     written = []
-    for name, df, md in [
-        ("table3", t3, table3_markdown(t3, params)),
-        ("table3_paper", paper_setting(t3), table3_paper_markdown(t3)),
-        ("runs", _order(per_run), runs_markdown(per_run, params)),
-        ("aggregate", _order(agg), aggregate_markdown(agg, params, reps)),
-        ("improvement", poi, improvement_markdown(poi, params, reps)),
-    ]:
+    for name, (df, md) in zip(TABLE_NAMES, [
+        (t3, table3_markdown(t3, params)),
+        (paper_setting(t3), table3_paper_markdown(t3)),
+        (_order(per_run), runs_markdown(per_run, params)),
+        (_order(agg), aggregate_markdown(agg, params, reps)),
+        (poi, improvement_markdown(poi, params, reps)),
+    ], strict=True):
         p = out / f"{name}.md"
         p.write_text(md)
         written += [p, write_csv(df, out / f"{name}.csv")]
