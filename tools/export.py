@@ -106,9 +106,12 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
         if suite.is_dir():
             shutil.copytree(suite, tmp / "suite", ignore=SET_ASIDE)
             break
+    aside = None
     if dest.exists():  # inside the new export: the run finders do not look into a run directory
-        rundir.set_aside([dest], "replaced-export", under=tmp)
+        aside = rundir.set_aside([dest], "replaced-export", under=tmp)
     tmp.rename(dest)
+    if aside is not None:
+        print(f"note: the earlier export of {run.name} is in {dest / aside.name}")
     return dest
 
 
