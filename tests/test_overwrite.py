@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from synthetic import EpisodeSpec, write_run
@@ -175,3 +176,54 @@ def test_analysis_output_over_single_table_and_figure_files(dataset, tmp_path, c
     assert snapshot(set_aside_folder(out, "replaced-analysis")) == planted
     assert (out / "notes.md").read_text() == "the user's own"
     assert not (out / "fig9_paths_DynArmEnv1_scenario3.png").exists()
+
+
+# ---------------------------------------------------------------------------- what training refuses
+def _edit(key: str, value):
+    def edit(path: Path) -> None:
+        c = yaml.safe_load(path.read_text())
+        *parents, leaf = key.split(".")
+        node = c
+        for k in parents:
+            node = node[k]
+        node[leaf] = value
+        path.write_text(yaml.safe_dump(c, sort_keys=False))
+    return edit
+
+
+MALFORMED = {
+    "not YAML": (lambda path: path.write_text(path.read_text() + "\n: : [\n"), "not readable YAML"),
+    "wrong type": (_edit("task.dt", "fast"), "dt='fast' must be a number"),
+    "out of range": (_edit("algo.gamma", 7), "gamma=7 out of range"),
+}
+
+
+@pytest.mark.parametrize("case", MALFORMED)
+@pytest.mark.parametrize("entry", ["analyze", "replay", "evaluate", "export"])
+def test_every_entry_point_refuses_a_malformed_config(entry, case, dataset, tmp_path, capsys):
+    from dynarm.tools import replay
+
+    edit, says = MALFORMED[case]
+    run = dataset if entry == "export" else exported_copy(tmp_path)
+    edit(run / "config.yaml")
+    before, out = snapshot(run), tmp_path / "out"
+    rc = {"analyze": lambda: analyze.main([str(run.parent), "--out", str(out), "-q"]),
+          "replay": lambda: replay.main([str(run), "-q"]),
+          "evaluate": lambda: evaluate.main([str(run), "--trials", TRIALS, "--no-progress", "--force"]),
+          "export": lambda: export.main([str(run), "--out", str(out), "--commit", "abc1234"])}[entry]()
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("error:") and says in lines[0], (rc, lines)
+    assert snapshot(run) == before and not out.exists()
+
+
+def test_analyze_of_nothing_readable_in_the_checkout_writes_nothing(tmp_path, monkeypatch, capsys):
+    """Inside the checkout the committed baselines are found; they are no reason to write a suite table."""
+    run = tmp_path / "junk" / "run"
+    (run / "mcap").mkdir(parents=True)
+    (run / "config.yaml").write_text("[not, a, mapping]\n")
+    (run / "mcap" / "train-00000.mcap").write_bytes(b"not an MCAP file")
+    monkeypatch.chdir(ROOT)
+    rc = analyze.main([str(run.parent), "--out", str(tmp_path / "X"), "-q"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("error: no readable run"), lines
+    assert not (tmp_path / "X").exists()

@@ -66,27 +66,6 @@ def only_settings(ds: Dataset, settings: set[str]) -> Dataset:
     return only_runs(ds, [n for n, i in ds.infos.items() if i.setting in settings])
 
 
-def config_problem(c: dict) -> str | None:
-    """Why training would refuse the run config ``c`` (a value of the wrong type or out of
-    range), or None. The keys ``c`` lacks are taken at their defaults: a run recorded before
-    a key existed (or a config stored in its MCAP) is checked on the keys it has."""
-    from dynarm.algos import algo_config
-    from dynarm.config import ConfigError, check_settings, check_task, defaults
-
-    def over(base: dict, top: dict) -> dict:
-        return {**base, **{k: over(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
-                           for k, v in top.items()}}
-
-    try:
-        full = over(defaults(c["task"]["name"], c["algo"]["name"]), c)  # load() left out unknown names
-        check_settings(full)
-        check_task(full["task"], "task")
-        algo_config(full["algo"]["name"], {k: v for k, v in full["algo"].items() if k != "name"})
-    except ConfigError as e:
-        return str(e)
-    return None
-
-
 def only_runs(ds: Dataset, keep: list[str]) -> Dataset:
     """``ds`` with only the runs named ``keep``."""
 
@@ -136,12 +115,6 @@ def main(argv: list[str] | None = None) -> int:
         # Training steps are the bulk of a run and no statistic needs them: leave them out.
         ds = load(args.runs, tables={"train": ["episodes", "metrics"], "eval": list(TABLES)},
                   use_cache=not args.no_cache, progress=not args.quiet)
-    # A run whose config training would refuse is left out, as one of unknown task or algorithm is.
-    bad = {n: f"{i.path / 'config.yaml'}: left out: {why}" for n, i in ds.infos.items()
-           if (why := config_problem(i.config))}
-    if bad:
-        ds = dataclasses.replace(only_runs(ds, [n for n in ds.infos if n not in bad]),
-                                 errors=[*ds.errors, *bad.values()])
     if not ds.infos and ds.errors:  # run directories, none readable: say why (the first), write nothing
         raise cli.BadInput(f"no readable run in {', '.join(args.runs)}: {ds.errors[0]}"
                            + (f" (and {len(ds.errors) - 1} more)" if len(ds.errors) > 1 else ""))

@@ -41,7 +41,7 @@ import torch
 from dynarm import cli, rundir
 from .exported import EXPORT_FILES, TRIAL_METRICS, flatten
 from .load import load
-from .runs import RUN_COLUMNS
+from .runs import RUN_COLUMNS, config_problem
 from .stats import EPISODE_KEYS, episode_metrics, eval_episodes
 
 EPISODE_COLUMNS = ("episode", "return", "length", "success", "collision", "timeout", "rate", "beta_mean", "d_obs_min",
@@ -70,6 +70,8 @@ def eval_tables(ds) -> tuple[pl.DataFrame, pl.DataFrame]:
 def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Path:
     run = Path(run)
     c = rundir.read_config(run)  # as it was written: a run from an older commit is exported too
+    if why := config_problem(c):  # what training refuses is not shipped
+        raise rundir.RunDirError(f"{run / 'config.yaml'}: {why}")
     agent_path = run / "checkpoints" / "final_agent.pt"
     if not agent_path.is_file():
         raise rundir.RunDirError(f"{run} has not finished training (no checkpoints/final_agent.pt)")

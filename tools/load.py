@@ -84,9 +84,10 @@ def load(
     for d in run_dirs:
         info, w = read_run_info(d)
         warns.extend(w)
-        if info.algo not in ALGO_CONFIGS or info.task not in available_tasks():
-            # no task and algorithm that training would take: left out, as every entry point refuses it
-            errors.extend(problems(d) or [f"{d}: left out: task {info.task!r}, algorithm {info.algo!r} unknown"])
+        if info.algo not in ALGO_CONFIGS or info.task not in available_tasks() or info.refused:
+            # a config training would refuse: left out, as every entry point refuses it
+            errors.extend(problems(d) or [f"{d / 'config.yaml'}: left out: {info.refused}" if info.refused else
+                                          f"{d}: left out: task {info.task!r}, algorithm {info.algo!r} unknown"])
             continue
         if info.name in infos:  # same directory name under two parents
             info.name = f"{d.parent.name}/{d.name}"

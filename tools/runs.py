@@ -45,6 +45,7 @@ class RunInfo:
     exported: bool = False  # an exported run (CSVs, see dynarm.tools.exported), not a dataset
     # what it was trained with (setting_of); load() sets it among all the runs it loads
     setting: str | None = None
+    refused: str | None = None  # why training would refuse its config.yaml (:func:`config_problem`)
 
     def row(self) -> dict:
         return {
@@ -149,15 +150,38 @@ def find_runs(patterns: Iterable[str | Path]) -> tuple[list[Path], list[str]]:
     return out, errors
 
 
+def config_problem(c: dict) -> str | None:
+    """Why training would refuse the run config ``c`` (a value of the wrong type or out of
+    range), or None. The keys ``c`` lacks are taken at their defaults: a run recorded before
+    a key existed (or a config stored in its MCAP) is checked on the keys it has."""
+    from dynarm.algos import algo_config
+    from dynarm.config import ConfigError, check_settings, check_task, defaults
+
+    def over(base: dict, top: dict) -> dict:
+        return {**base, **{k: over(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+                           for k, v in top.items()}}
+
+    try:
+        full = over(defaults(c["task"]["name"], c["algo"]["name"]), c)  # names read_config checked
+        check_settings(full)
+        check_task(full["task"], "task")
+        algo_config(full["algo"]["name"], {k: v for k, v in full["algo"].items() if k != "name"})
+    except ConfigError as e:
+        return str(e)
+    return None
+
+
 def read_run_info(path: Path) -> tuple[RunInfo, list[str]]:
     """Config and file list of one run directory. Returns (info, warnings)."""
     path = Path(path)
     warns: list[str] = []
     files = {s: sorted((path / "mcap").glob(f"{s}-*.mcap")) for s in SPLITS}
     cfg: dict | None = None
+    refused = None
     if (path / "config.yaml").is_file():
         try:
             cfg = read_run_config(path)
+            refused = config_problem(cfg)
         except RunDirError:  # load() reports it as an error; the config stored in the MCAP stands in
             cfg = None
     if cfg is None:
@@ -181,11 +205,12 @@ def read_run_info(path: Path) -> tuple[RunInfo, list[str]]:
         algo=config_value(cfg, "algo.name"),
         variant=_variant(cfg),
         seed=int(seed) if seed is not None else None,
-        episodes=int(episodes) if episodes is not None else None,
-        dt=float(dt) if dt is not None else None,
+        episodes=int(episodes) if episodes is not None and not refused else None,
+        dt=float(dt) if dt is not None and not refused else None,
         eval_task=config_value(cfg, "eval.task") or config_value(cfg, "task.name"),
         files=files,
         exported=is_export(path),
         setting=setting_of(cfg),
+        refused=refused,
     )
     return info, warns

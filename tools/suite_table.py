@@ -179,7 +179,7 @@ def _h2h_across_runs(df: pl.DataFrame, baselines: dict, sets: list[str], group: 
                                                       for b in H2H_BASELINES)]
     if bare:
         lines += ["", f"No per-trial baseline results for {', '.join(bare)} "
-                  "(`python -m dynarm.evaluate --baselines --suite` adds them)."]
+                  "(`python -m dynarm.evaluate --baselines --suite --force` adds them)."]
     other = df.filter(pl.col("per_trial") & pl.col("set").is_in([s for s in baselines if s not in bare])
                       & pl.col("potential_field_both").is_null())
     if other.height:
