@@ -31,7 +31,8 @@ def tests(session: nox.Session) -> None:
 def analyze(session: nox.Session) -> None:
     """Tables and figures from recorded or exported runs: `nox -s analyze -- datasets/<run> ...` or
     `nox -s analyze -- results/runs` (the committed exports, no MCAP needed; default: all of datasets/);
-    `--setting LABEL` keeps one training setting; the Table 3 matrix's own command is in docs/matrix.md."""
+    `--setting LABEL` keeps one training setting; `--force` sets an earlier analysis in --out aside (without it,
+    one is refused); the Table 3 matrix's own command is in docs/matrix.md."""
     _install(session)
     session.run("python", "-m", "dynarm.tools.analyze", *session.posargs)
 

@@ -63,11 +63,7 @@ def earlier_output(out: Path) -> list[Path]:
 
 def only_settings(ds: Dataset, settings: set[str]) -> Dataset:
     """``ds`` with only the runs of ``settings`` (their labels given among all of ``ds``'s runs)."""
-    return only_runs(ds, [n for n, i in ds.infos.items() if i.setting in settings])
-
-
-def only_runs(ds: Dataset, keep: list[str]) -> Dataset:
-    """``ds`` with only the runs named ``keep``."""
+    keep = [n for n, i in ds.infos.items() if i.setting in settings]
 
     def rows(df: pl.DataFrame) -> pl.DataFrame:
         return df.filter(pl.col("run").is_in(keep)) if "run" in df.columns else df

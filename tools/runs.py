@@ -9,6 +9,7 @@ where that is missing or broken, the config its MCAP files carry.
 
 from __future__ import annotations
 
+import functools
 import glob
 import os
 from dataclasses import dataclass, field
@@ -150,19 +151,27 @@ def find_runs(patterns: Iterable[str | Path]) -> tuple[list[Path], list[str]]:
     return out, errors
 
 
+@functools.cache
+def _defaults(task: str, algo: str) -> dict:
+    """dynarm.config.defaults, once per pair (a task's YAML checked anew costs ~0.1 s); only read."""
+    from dynarm.config import defaults
+
+    return defaults(task, algo)
+
+
 def config_problem(c: dict) -> str | None:
     """Why training would refuse the run config ``c`` (a value of the wrong type or out of
     range), or None. The keys ``c`` lacks are taken at their defaults: a run recorded before
-    a key existed (or a config stored in its MCAP) is checked on the keys it has."""
+    a key existed (or a small synthetic one) is checked on the keys it has."""
     from dynarm.algos import algo_config
-    from dynarm.config import ConfigError, check_settings, check_task, defaults
+    from dynarm.config import ConfigError, check_settings, check_task
 
     def over(base: dict, top: dict) -> dict:
         return {**base, **{k: over(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
                            for k, v in top.items()}}
 
     try:
-        full = over(defaults(c["task"]["name"], c["algo"]["name"]), c)  # names read_config checked
+        full = over(_defaults(c["task"]["name"], c["algo"]["name"]), c)  # names read_config checked
         check_settings(full)
         check_task(full["task"], "task")
         algo_config(full["algo"]["name"], {k: v for k, v in full["algo"].items() if k != "name"})
