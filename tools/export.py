@@ -22,8 +22,10 @@ Writes ``<out>/<run>/``:
 
 ``dynarm.tools.load`` reads such a directory as it reads a dataset, so ``python -m
 dynarm.tools.analyze results/runs`` works without the MCAP. Everything is read before
-anything is written; an existing export of the same run is refused (``--force`` replaces it,
-keeping its ``suite/`` results unless the dataset has its own).
+anything is written; an existing export of the same run is refused (``--force`` sets it
+aside, whole, in ``<out>/<run>/set-aside-replaced-export-<time>/``, and keeps its ``suite/``
+results unless the dataset has its own). Folders that commands set aside in the dataset's
+``eval/`` and ``suite/`` are not exported.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ import torch
 from dynarm import cli, rundir
 from .exported import EXPORT_FILES, TRIAL_METRICS, flatten
 from .load import load
-from .runs import RUN_COLUMNS
+from .runs import RUN_COLUMNS, config_problem
 from .stats import EPISODE_KEYS, episode_metrics, eval_episodes
 
 EPISODE_COLUMNS = ("episode", "return", "length", "success", "collision", "timeout", "rate", "beta_mean", "d_obs_min",
@@ -49,6 +51,7 @@ TRIAL_COLUMNS = ("file_index", "scenario", "env", "episode", "return", "length",
 PATH_COLUMNS = ("file_index", "scenario", "env", "episode", "step", "q", "ee_pos", "obstacle_pos", "target_pos")
 PATH_SCENARIOS = 4  # the path figure's default is the smallest scenario; a few more for --scenario (~13 KB each)
 PATH_DECIMALS = 4
+SET_ASIDE = shutil.ignore_patterns("set-aside-*")  # what commands moved aside is the dataset's record, not a result
 
 
 def eval_tables(ds) -> tuple[pl.DataFrame, pl.DataFrame]:
@@ -67,12 +70,14 @@ def eval_tables(ds) -> tuple[pl.DataFrame, pl.DataFrame]:
 def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Path:
     run = Path(run)
     c = rundir.read_config(run)  # as it was written: a run from an older commit is exported too
+    if why := config_problem(c):  # what training refuses is not shipped
+        raise rundir.RunDirError(f"{run / 'config.yaml'}: {why}")
     agent_path = run / "checkpoints" / "final_agent.pt"
     if not agent_path.is_file():
         raise rundir.RunDirError(f"{run} has not finished training (no checkpoints/final_agent.pt)")
     dest = Path(out) / run.name
     if dest.exists() and not force:
-        raise rundir.RunDirError(f"{dest} exists; --force replaces it")
+        raise rundir.RunDirError(f"{dest} exists; --force sets it aside and exports again")
     # Everything is read before anything is written: a bad run leaves an earlier export whole.
     with rundir.reading(agent_path):
         actor = torch.load(agent_path, map_location="cpu", weights_only=True)["actor"]
@@ -88,7 +93,7 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     tmp.mkdir(parents=True)
     shutil.copy2(run / "config.yaml", tmp / "config.yaml")
     if (run / "eval").is_dir():
-        shutil.copytree(run / "eval", tmp / "eval")
+        shutil.copytree(run / "eval", tmp / "eval", ignore=SET_ASIDE)
     episodes.write_csv(tmp / EXPORT_FILES["train", "episodes"], float_precision=5)
     metrics.write_csv(tmp / EXPORT_FILES["train", "metrics"], float_precision=5)
     # floats in their shortest exact form: the statistics of the export are the dataset's
@@ -101,11 +106,14 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     # (when it was evaluated there), else those an earlier export already holds.
     for suite in (run / "suite", dest / "suite"):
         if suite.is_dir():
-            shutil.copytree(suite, tmp / "suite")
+            shutil.copytree(suite, tmp / "suite", ignore=SET_ASIDE)
             break
-    if dest.exists():
-        shutil.rmtree(dest)
+    aside = None
+    if dest.exists():  # inside the new export: the run finders do not look into a run directory
+        aside = rundir.set_aside([dest], "replaced-export", under=tmp)
     tmp.rename(dest)
+    if aside is not None:
+        print(f"note: the earlier export of {run.name} is in {dest / aside.name}")
     return dest
 
 
@@ -129,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("results/runs"))
     p.add_argument("--commit", default=None,
                    help="the commit the run ran on (default: the run's commit.txt, written when it started)")
-    p.add_argument("--force", action="store_true", help="replace an existing export")
+    p.add_argument("--force", action="store_true", help="set an existing export aside and export again")
     p.add_argument("--skip-existing", action="store_true",
                    help="leave runs already exported, and runs not finished, as they are (for a sweep's directory)")
     a = p.parse_args(argv)
