@@ -213,7 +213,8 @@ def write_suite(roots: list[str], out: Path, baselines_dir: Path, settings: Iter
     out.mkdir(parents=True, exist_ok=True)
     md, csv = (out / name for name in SUITE_FILES)
     md.write_text(suite_summary(df, baselines))
-    df.write_csv(csv, float_precision=3)
+    # rows by run and set, not by where the runs were found: the file is the same whatever the folders' names
+    df.sort(["run", "setting", "set"], maintain_order=True).write_csv(csv, float_precision=3)
     return [md, csv]
 
 
