@@ -41,11 +41,17 @@ from dynarm.trial_stats import table3
 def evaluate_run(run_dir: Path, *, trials: int | None = None, rate: float | None = None, force: bool = False,
                  progress: bool = True, sets: list[str] | None = None, baselines_dir: Path | None = None) -> dict:
     """The run's own evaluation (``sets=None``), or its evaluation on the named sets of the
-    suite (:func:`evaluate_sets`)."""
+    suite (:func:`evaluate_sets`), as the run directory's one writer (:func:`dynarm.rundir.writer`)."""
+    with rundir.writer(run_dir, make=False):
+        return _evaluate_run(Path(run_dir), trials=trials, rate=rate, force=force, progress=progress, sets=sets,
+                             baselines_dir=baselines_dir)
+
+
+def _evaluate_run(run_dir: Path, *, trials: int | None, rate: float | None, force: bool, progress: bool,
+                  sets: list[str] | None, baselines_dir: Path | None) -> dict:
     from dynarm.recording import RunRecorder
     from dynarm.task import make_env, obs_dim
 
-    run_dir = Path(run_dir)
     c = rundir.load_config(run_dir)
     rundir.check_files(run_dir)
     if sets is not None:
@@ -70,10 +76,15 @@ def evaluate_run(run_dir: Path, *, trials: int | None = None, rate: float | None
     env.set_rate(rate)
     # The eval files carry the scene they were recorded in (eval_task_config) beside the run's config.
     recorder = RunRecorder(mcap_dir, "eval", {**c, "eval_task_config": task})
-    summaries = rollout(env, _policy(agent, device), range(trials), recorder, progress=progress,
-                        desc=f"eval {run_dir.name}")
-    recorder.close()
-    env.close()
+    try:
+        summaries = rollout(env, _policy(agent, device), range(trials), recorder, progress=progress,
+                            desc=f"eval {run_dir.name}")
+    except KeyboardInterrupt as e:  # (and SIGTERM) the file closed whole, no results written
+        raise cli.Interrupted(f"interrupted at trial {recorder.episodes_written} of {trials} of the evaluation",
+                              "no results written; evaluate again with --force", cli.interrupt_status(e)) from None
+    finally:
+        recorder.close()
+        env.close()
     results = table3(summaries)
     results.update(run=run_dir.name, trials=trials, rate=rate, eval_task=task["name"],
                    scenario_seed=task["eval"]["scenario_seed"])

@@ -35,7 +35,10 @@ File format (the fields are those of ``dynarm.records``; ``docs/data.md`` lists 
   episodes not yet passed to it. Training metrics are batched until the next episode (or
   :meth:`rotate` / :meth:`close`). A crashed file has no summary/footer; ``dynarm.tools.mcap_file``
   recovers it with ``mcap.stream_reader.StreamReader``. No fsync: this protects against a
-  killed process, not against losing power.
+  killed process, not against losing power. SIGINT and SIGTERM wait until a write, a rotation
+  or a close is done (``dynarm.cli.signals_deferred``), so an interrupted run's file is closed whole.
+  A write the machine refuses (a full disk, a file-size limit) leaves the file as a crashed one
+  (closed without its footer: writing one would fail the same way) and the recorder closed.
 * Non-finite floats (NaN, ±inf) are written as JSON ``null`` (JSON has no NaN).
 """
 
@@ -45,6 +48,7 @@ import json
 import math
 import time
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +58,7 @@ from mcap.records import Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from dynarm.cli import signals_deferred
 from dynarm.records import EPISODE_FIELDS, METRICS_FIELDS, STEP_FIELDS
 
 __all__ = [
@@ -211,6 +216,7 @@ class RunRecorder:
         self._last_ns = 0
         self._pending_metrics = False
         self._closed = False
+        self.episodes_written = 0  # by this recorder, over all its files
         self._scene = None
         if scene:
             # Imported here: only a recorder that draws needs the arm's kinematics; readers of
@@ -279,6 +285,21 @@ class RunRecorder:
         if self._closed:
             raise RuntimeError(f"RunRecorder for {self.mcap_dir} ({self.split}) is closed")
 
+    @contextmanager
+    def _writing(self):
+        """A write that signals do not cut in two; a write the machine refuses (OSError) closes
+        the file as it stands (no footer: writing it would fail the same way) and the recorder."""
+        with signals_deferred():
+            try:
+                yield
+            except OSError:
+                self._closed = True
+                try:
+                    self._file.close()
+                except OSError:
+                    pass  # what the buffer still held cannot be written either
+                raise
+
     def _now(self) -> int:
         t = time.time_ns()
         self._last_ns = t if t > self._last_ns else self._last_ns + 1
@@ -340,14 +361,16 @@ class RunRecorder:
         times = self._episode_times(norm)
         t_last = times[-1] if times else (0 if self._t_end is None else self._t_end + EPISODE_GAP_NS)
         scenes = self._scene_payloads(norm, times, ep)
-        for i, p in enumerate(payloads):
-            self._add(self._ch_step, p, times[i])
-            if scenes:
-                self._add(self._ch_scene, scenes[i], times[i])
-        self._add(self._ch_episode, summary_payload, t_last)
-        self._t_end = t_last
-        self._writer.flush()  # closes the chunk and flushes the file object
-        self._pending_metrics = False
+        with self._writing():
+            for i, p in enumerate(payloads):
+                self._add(self._ch_step, p, times[i])
+                if scenes:
+                    self._add(self._ch_scene, scenes[i], times[i])
+            self._add(self._ch_episode, summary_payload, t_last)
+            self._t_end = t_last
+            self._writer.flush()  # closes the chunk and flushes the file object
+            self._pending_metrics = False
+            self.episodes_written += 1
 
     def write_metrics(self, metrics: dict) -> None:
         """Write one training-metrics record (train split only); on disk at the next episode."""
@@ -356,28 +379,32 @@ class RunRecorder:
             raise ValueError(f"training metrics go to the train split, this recorder writes {self.split!r}")
         payload = _encode(_normalise(metrics, "metrics", "metrics"))
         self._t_metrics = max(self._t_end or 0, self._t_metrics + 1)
-        self._add(self._ch_metrics, payload, self._t_metrics)
-        self._pending_metrics = True
+        with self._writing():
+            self._add(self._ch_metrics, payload, self._t_metrics)
+            self._pending_metrics = True
 
     def flush(self) -> None:
         """Put everything written so far on disk (closes the current chunk)."""
         self._check_open()
-        self._writer.flush()
-        self._pending_metrics = False
+        with self._writing():
+            self._writer.flush()
+            self._pending_metrics = False
 
     def rotate(self) -> int:
         """Finish the current file and open the next index; returns the new index."""
         self._check_open()
-        self._finish()
-        self._index += 1
-        self._open(self._index)
+        with self._writing():
+            self._finish()
+            self._index += 1
+            self._open(self._index)
         return self._index
 
     def close(self) -> None:
         """Finish the current file (valid even if empty). Safe to call twice."""
         if self._closed:
             return
-        self._finish()
+        with self._writing():
+            self._finish()
         self._closed = True
 
     def __enter__(self) -> RunRecorder:

@@ -1,5 +1,5 @@
 """A run directory on disk: its ``config.yaml`` (what a run config holds, its identity and
-diff), its checkpoints and trained agent, and setting recorded files aside.
+diff), its checkpoints and trained agent, its one writer's lock, and setting recorded files aside.
 
 Every way a run directory can be broken — a missing, truncated or corrupt file, a
 ``config.yaml`` that is not YAML, not a mapping, not a dynarm run config, or has missing
@@ -12,6 +12,7 @@ aside, never removed.
     <run>/checkpoints/latest.pt       every checkpoint_every episodes: format, config identity, full state
     <run>/checkpoints/final_agent.pt  the trained agent's state dict
     <run>/mcap/{train,eval}-NNNNN.mcap
+    <run>/.writer.lock, .writer.pid   held by the one process writing the run (:func:`writer`)
 """
 
 from __future__ import annotations
@@ -176,9 +177,33 @@ def write_config(run_dir: Path, c: dict) -> None:
 
 # ---------------------------------------------------------------------------- checkpoints and the agent
 def _atomic(path: Path, write) -> None:
+    """``write(tmp)``, then rename it to ``path``: a crash, a signal or a refused write (a full
+    disk, a file-size limit: an OSError naming ``path``) leaves the previous file whole."""
+    from dynarm.cli import signals_deferred
+
     tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)  # a crash mid-write leaves the previous file whole
+    try:
+        with signals_deferred():
+            write(tmp)
+            os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise OSError(e.errno, e.strerror, str(path)) from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _torch_save(obj, path: Path) -> None:
+    """``torch.save`` into a file object: torch reports a failed write as a RuntimeError, the
+    file object's own OSError (ENOSPC, EFBIG) as its context, which this raises instead."""
+    with open(path, "wb") as f:
+        try:
+            torch.save(obj, f)
+        except RuntimeError as e:
+            if isinstance(e.__context__, OSError):
+                raise e.__context__ from None
+            raise
 
 
 def _torch_load(path: Path):
@@ -204,7 +229,7 @@ def reading(path: Path):
 
 
 def save_checkpoint(path: Path, identity: str, **state) -> None:
-    _atomic(path, lambda tmp: torch.save(dict(format=CHECKPOINT_FORMAT, config_identity=identity, **state), tmp))
+    _atomic(path, lambda tmp: _torch_save(dict(format=CHECKPOINT_FORMAT, config_identity=identity, **state), tmp))
 
 
 def run_identities(run_dir: Path, c: dict) -> frozenset[str]:
@@ -232,7 +257,7 @@ def load_checkpoint(path: Path, identity: str | frozenset[str]) -> dict:
 
 
 def save_agent(run_dir: Path, agent) -> None:
-    _atomic(Path(run_dir) / "checkpoints" / "final_agent.pt", lambda tmp: torch.save(agent.state_dict(), tmp))
+    _atomic(Path(run_dir) / "checkpoints" / "final_agent.pt", lambda tmp: _torch_save(agent.state_dict(), tmp))
 
 
 def load_agent(run_dir: Path, c: dict, obs_dim: int, device: torch.device):
@@ -373,3 +398,90 @@ def set_aside(files: list[Path], why: str) -> None:
     for p in files:
         shutil.move(str(p), dest / p.name)
     print(f"note: moved {len(files)} MCAP file(s) to {dest} ({why})", file=sys.stderr)
+
+
+# ---------------------------------------------------------------------------- one writer per run
+LOCK_FILE, PID_FILE = ".writer.lock", ".writer.pid"
+_held: dict[Path, int] = {}  # run directories this process holds, and how deep
+
+
+class RunDirBusy(RunDirError):
+    """Another process is writing the run directory."""
+
+
+def writer_files(run_dir: Path) -> list[Path]:
+    """The files of a run directory that are not the run's: the writer's lock and pid file."""
+    return [Path(run_dir) / name for name in (LOCK_FILE, PID_FILE)]
+
+
+def holds_files(run_dir: Path) -> bool:
+    """Whether ``run_dir`` exists and holds anything besides :func:`writer_files`."""
+    skip = {p.name for p in writer_files(run_dir)}
+    return Path(run_dir).is_dir() and any(p.name not in skip for p in Path(run_dir).iterdir())
+
+
+@contextmanager
+def writer(run_dir: Path, *, make: bool = True):
+    """Hold ``run_dir`` as its one writer (train, resume, evaluate): an exclusive lock on
+    ``<run>/.writer.lock`` and this pid in ``.writer.pid``, both removed when the block ends.
+    Another process holding it: :class:`RunDirBusy` at once, naming its pid. The lock is the
+    kernel's (flock, through the ``filelock`` package), so a holder that dies, even by ``kill -9``,
+    lets it go and the next writer takes it. ``make``: a run directory that does not exist is made
+    (its writability checked before any work) and, if the block leaves it empty, removed again, so
+    a refused or failed start changes nothing on disk; else it is a RunDirError. Re-entrant
+    within a process."""
+    from filelock import FileLock, Timeout
+
+    run_dir = Path(run_dir)
+    key = run_dir.resolve()
+    if key in _held:
+        _held[key] += 1
+        try:
+            yield
+        finally:
+            _held[key] -= 1
+        return
+    if not make and not run_dir.is_dir():
+        raise RunDirError(f"{run_dir}: no such run directory")
+    made = [p for p in (run_dir, *run_dir.parents) if not p.exists()]
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise RunDirError(f"{run_dir}: cannot make the run directory here ({e.strerror})") from None
+    lock_path, pid_path = writer_files(run_dir)
+    # No soft-lock fallback: a soft lock outlives a killed holder; flock does not.
+    lock = FileLock(lock_path, timeout=0, fallback_to_soft=False)
+    try:
+        lock.acquire()
+    except Timeout:
+        try:
+            pid = pid_path.read_text().strip() or "?"
+        except OSError:
+            pid = "?"
+        raise RunDirBusy(f"{run_dir} is being written by process {pid} (train, resume or evaluate); "
+                         "wait for it to end, or stop it") from None
+    except OSError as e:
+        _remove_if_empty(run_dir, made)
+        raise RunDirError(f"{run_dir}: cannot write here ({e.strerror})") from None
+    _held[key] = 1
+    try:
+        try:
+            _atomic(pid_path, lambda tmp: tmp.write_text(f"{os.getpid()}\n"))
+        except OSError as e:
+            raise RunDirError(f"{run_dir}: cannot write here ({e.strerror})") from None
+        yield
+    finally:
+        del _held[key]
+        pid_path.unlink(missing_ok=True)
+        lock_path.unlink(missing_ok=True)  # (before the release: a process that opens it next makes a new one)
+        lock.release()
+        _remove_if_empty(run_dir, made)
+
+
+def _remove_if_empty(run_dir: Path, made: list[Path]) -> None:
+    """Remove the directories of ``made`` (those :func:`writer` made, deepest first) left empty."""
+    for p in made:
+        try:
+            p.rmdir()
+        except OSError:
+            return

@@ -8,6 +8,11 @@ Reads top to bottom: config -> run directory -> env, agent, buffer -> the loop (
 step, store, update, record, reset) -> checkpoints -> evaluation. The guidance ``rate``
 comes from the count of completed training episodes, ``ln(e + 1) / ln(E + 1)``; the buffer
 stores the policy's own action ``a_t`` whatever was executed.
+
+One process writes a run directory at a time (:func:`dynarm.rundir.writer`). Ctrl-C, SIGTERM and
+a write the machine refuses (a full disk, a file-size limit) end with one line saying where the
+run stopped and its last checkpoint; the MCAP file is closed, the checkpoint whole, and
+``resume=true`` goes on from it.
 """
 
 from __future__ import annotations
@@ -71,12 +76,12 @@ def open_run(c: dict) -> dict | None:
     run_dir = Path(c["run_dir"])
     if c["resume"] == "auto" and not (run_dir / "config.yaml").is_file():
         # auto: a run not yet started starts; an empty directory is not a run
-        if run_dir.exists() and any(run_dir.iterdir()):
+        if rundir.holds_files(run_dir):
             raise rundir.RunDirError(f"resume=auto but {run_dir} holds files and no run (no config.yaml); "
                                      "move them away or pick another run_dir")
         return None
     if not c["resume"]:
-        if run_dir.exists():
+        if rundir.holds_files(run_dir):  # (its writer's lock alone: a run that never began)
             raise ConfigError(f"{run_dir} already exists; pass resume=true to continue it, or pick another seed/out_dir/run_dir")
         return None
     if not (run_dir / "config.yaml").is_file():
@@ -112,24 +117,49 @@ def _check_same_config(run_dir: Path, c: dict) -> None:
 def train(c: dict) -> dict:
     """Run (or continue) the training of config ``c``; returns its figures: ``run_dir``,
     ``episodes``, ``env_steps``, ``updates``, ``seconds`` (this process), ``env_steps_per_s``
-    (time outside updates), ``updates_per_s`` (time in updates)."""
-    from tqdm import tqdm
+    (time outside updates), ``updates_per_s`` (time in updates). Holds the run directory as its
+    writer; an interruption is a :class:`dynarm.cli.Interrupted`, a refused write a
+    :class:`dynarm.cli.Failure`, each saying where the run stopped."""
+    run_dir = Path(c["run_dir"])
+    with rundir.writer(run_dir):
+        state = open_run(c)
+        checkpointed = None if state is None else state["episodes_done"]
+        progress = {"episodes": checkpointed or 0, "checkpoint": checkpointed}
+        try:
+            return _train(c, state, progress)
+        except KeyboardInterrupt as e:
+            raise cli.Interrupted(f"interrupted at episode {progress['episodes']}", _go_on(run_dir, progress),
+                                  cli.interrupt_status(e)) from None
+        except OSError as e:
+            if not cli.write_failed(e):
+                raise
+            raise cli.Failure(f"{cli.describe(e)}, at episode {progress['episodes']}; {_go_on(run_dir, progress)} "
+                              "once it can be written") from None
 
+
+def _go_on(run_dir: Path, progress: dict) -> str:
+    """What an interrupted run keeps and how to go on with it."""
+    if progress["checkpoint"] is not None:
+        return f"the last checkpoint is episode {progress['checkpoint']}; continue with resume=true"
+    if (run_dir / "config.yaml").is_file():
+        return "no checkpoint yet; start it again with resume=true"
+    return "nothing was written; start it again with the same command"
+
+
+def _train(c: dict, state: dict | None, progress: dict) -> dict:
+    """:func:`train`'s work, from the checkpoint ``state`` (None: a fresh run); keeps ``progress``
+    (``episodes`` done, the last ``checkpoint``'s episode) up to date."""
     from dynarm.algos import ReplayBuffer, make_algo
     from dynarm.recording import NullRecorder, RunRecorder
-    from dynarm.rollout import Episodes
     from dynarm.task import make_env
-    from dynarm.task.rewards import guidance_rate
 
     torch.set_num_threads(c["torch_threads"])
     run_dir, mcap_dir = Path(c["run_dir"]), Path(c["run_dir"]) / "mcap"
     ckpt_path = run_dir / "checkpoints" / "latest.pt"
-    state = open_run(c)
     device = torch.device(c["device"])
     task, train_cfg = c["task"], c["train"]
     env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task,
                    compile=c["compile"])
-    n = env.num_envs
     agent = make_algo(c["algo"]["name"], env.obs_dim, 6, {k: v for k, v in c["algo"].items() if k != "name"},
                       device=device, seed=c["seed"])
     buffer = ReplayBuffer(train_cfg["buffer_size"], env.obs_dim, 6, device=device)
@@ -152,10 +182,30 @@ def train(c: dict) -> dict:
         # Files written after the checkpoint hold episodes that will be run again: keep them aside.
         rundir.set_aside([p for p in sorted(mcap_dir.glob("train-*.mcap"))
                           if int(p.stem.split("-")[1]) >= counts["file_index"]], "after-checkpoint")
-    episodes_done, global_step, updates = counts["episodes_done"], counts["global_step"], counts["updates"]
-    update_credit, wall_offset = counts["update_credit"], counts["wall_time"]
     recorder = (RunRecorder(mcap_dir, "train", c, start_index=counts["file_index"]) if c["record"]
                 else NullRecorder(counts["file_index"]))
+    try:
+        return _loop(c, env, agent, buffer, gen, recorder, counts, progress)
+    finally:
+        try:
+            recorder.close()  # an interrupted run's file reads to its end
+        except OSError:
+            pass  # a refused write: the file stays as it is (a crashed file), the error is the one reported
+        env.close()
+
+
+def _loop(c: dict, env, agent, buffer, gen, recorder, counts: dict, progress: dict) -> dict:
+    """The training loop of :func:`_train`, from ``counts``; returns :func:`train`'s figures."""
+    from tqdm import tqdm
+
+    from dynarm.rollout import Episodes
+    from dynarm.task.rewards import guidance_rate
+
+    run_dir = Path(c["run_dir"])
+    ckpt_path = run_dir / "checkpoints" / "latest.pt"
+    device, task, train_cfg, n = torch.device(c["device"]), c["task"], c["train"], env.num_envs
+    episodes_done, global_step, updates = counts["episodes_done"], counts["global_step"], counts["updates"]
+    update_credit, wall_offset = counts["update_credit"], counts["wall_time"]
     t0 = time.perf_counter()
     episodes = Episodes(env, recorder, first_episode=episodes_done, clock=lambda: wall_offset + time.perf_counter() - t0)
 
@@ -201,6 +251,7 @@ def train(c: dict) -> dict:
         for i in finished:
             recent = (recent + [episodes.finish(i)])[-100:]
             episodes_done += 1
+            progress["episodes"] = episodes_done
             bar.update(1)
             if episodes_done % train_cfg["metrics_every"] == 0:
                 el = time.perf_counter() - t0
@@ -223,12 +274,14 @@ def train(c: dict) -> dict:
         # checkpoint: a new MCAP file starts with it, so a crash loses at most one period
         if episodes_done >= next_checkpoint or episodes_done >= c["episodes"]:
             next_checkpoint = (episodes_done // every + 1) * every
-            file_index = recorder.rotate()
-            rundir.save_checkpoint(
-                ckpt_path, rundir.config_identity(c), agent=agent.state_dict(), buffer=buffer.state_dict(),
-                gen=gen.get_state(), env_rng=env.rng_state(), episodes_done=episodes_done, global_step=global_step,
-                updates=updates, update_credit=update_credit, wall_time=wall_offset + time.perf_counter() - t0,
-                file_index=file_index)
+            with cli.signals_deferred():  # the new file and the checkpoint naming it, both or neither
+                file_index = recorder.rotate()
+                rundir.save_checkpoint(
+                    ckpt_path, rundir.config_identity(c), agent=agent.state_dict(), buffer=buffer.state_dict(),
+                    gen=gen.get_state(), env_rng=env.rng_state(), episodes_done=episodes_done, global_step=global_step,
+                    updates=updates, update_credit=update_credit, wall_time=wall_offset + time.perf_counter() - t0,
+                    file_index=file_index)
+                progress["checkpoint"] = episodes_done
         if episodes_done >= c["episodes"]:
             break
         # reset the finished envs into fresh episodes, at the rate of the episode count now
@@ -245,7 +298,6 @@ def train(c: dict) -> dict:
           f"env {stats['env_steps_per_s']:.0f} steps/s, {stats['updates_per_s']:.0f} updates/s; last {len(recent)} "
           f"episodes {sum(r['success'] for r in recent) / n_recent:.0%} success -> {run_dir}")
     rundir.save_agent(run_dir, agent)
-    env.close()
     return stats
 
 
@@ -271,15 +323,13 @@ def train_job(cfg: DictConfig) -> None:
     hc = HydraConfig.get()
     try:
         c = resolve_config(cfg, hc.job.override_dirname)
-        if c["resume"] == "auto" and finished(c):
-            print(f"{c['run_dir']}: trained and evaluated already; nothing to do (resume=auto)")
-            return
-        run_dir = train(c)["run_dir"]
-        if evaluates_at_end(c):
-            from dynarm.evaluate import evaluate_run
-
-            # auto: an evaluation cut short (files, no results.json) is set aside and run again
-            evaluate_run(run_dir, progress=c["progress"], force=c["resume"] == "auto")
+        with rundir.writer(c["run_dir"]):  # one writer from the first check to the evaluation's end
+            if c["resume"] == "auto" and finished(c):
+                print(f"{c['run_dir']}: trained and evaluated already; nothing to do (resume=auto)")
+                return
+            run_dir = train(c)["run_dir"]
+            if evaluates_at_end(c):
+                _evaluate_at_end(c, run_dir)
     except Exception as e:
         if hc.mode != RunMode.MULTIRUN:
             raise _Escape(e) from None
@@ -287,6 +337,20 @@ def train_job(cfg: DictConfig) -> None:
             cli.print_error(e)
             raise JobFailed("the sweep had failed jobs (each one's error is above); the others ran") from None
         raise
+
+
+def _evaluate_at_end(c: dict, run_dir: Path) -> None:
+    """The evaluation that follows training; interrupted, it says how the run goes on."""
+    from dynarm.evaluate import evaluate_run
+
+    # An evaluation cut short (its files, no results.json) is set aside and run again by
+    # resume=auto, and by resume=true (which an interrupted one says to continue with).
+    cut_short = c["resume"] is True and not (run_dir / "eval" / "results.json").exists()
+    try:
+        evaluate_run(run_dir, progress=c["progress"], force=c["resume"] == "auto" or cut_short)
+    except cli.Interrupted as e:
+        raise cli.Interrupted(e.where, f"training is done (the last checkpoint is episode {c['episodes']}); "
+                              "continue with resume=true", e.status) from None
 
 
 def hydra_error(e: Exception) -> str:
