@@ -292,13 +292,13 @@ class RunRecorder:
         with signals_deferred():
             try:
                 yield
-            except OSError:
+            except OSError as e:
                 self._closed = True
                 try:
                     self._file.close()
                 except OSError:
                     pass  # what the buffer still held cannot be written either
-                raise
+                raise OSError(e.errno, e.strerror, str(self.path)) from None
 
     def _now(self) -> int:
         t = time.time_ns()
