@@ -107,31 +107,41 @@ def test_a_writer_that_died_leaves_the_lock_to_the_next(tmp_path):
     assert list(run_dir.iterdir()) == []  # the dead holder's pid file and the lock gone with the last writer
 
 
+def test_a_second_writer_is_refused_at_once_naming_the_first(tmp_path):
+    """While a process holds a run directory, a fresh trainer, a resuming one and an evaluation
+    of it each refuse in one line naming that process (exit 2), and leave the directory as it was."""
+    run_dir = tmp_path / "run"
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(run_dir)], stdout=subprocess.PIPE, text=True, env=ENV)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        (run_dir / "mcap").mkdir()
+        (run_dir / "mcap" / "train-00000.mcap").write_bytes(b"live")  # what resume=true would have set aside
+        before = snapshot(run_dir)
+        seconds = [start([*TRAIN, f"run_dir={run_dir}", *SHORT]), start([*TRAIN, f"run_dir={run_dir}", *SHORT, "resume=true"]),
+                   start([*EVALUATE, str(run_dir), "--no-progress"])]
+        for p in seconds:
+            _, err = p.communicate(timeout=300)
+            assert p.returncode == cli.BAD_INPUT, err
+            assert re.match(rf"^error: {re.escape(str(run_dir))} is being written by process {holder.pid} ",
+                            one_line(err)), err
+        assert snapshot(run_dir) == before
+    finally:
+        holder.kill()
+        holder.wait()
+
+
 # ---------------------------------------------------------------------------- a run's life through its faults
-def test_a_run_survives_a_second_writer_signals_and_a_file_size_limit(tmp_path):
-    """One run, end to end: a second trainer and an evaluation refused while it trains; Ctrl-C
-    after its first checkpoint; SIGTERM in an evaluation; a file-size limit at its next
-    checkpoint; then resume=true finishes it."""
+def test_a_run_survives_signals_and_a_file_size_limit(tmp_path):
+    """One run, end to end: Ctrl-C after its first checkpoint; SIGTERM in an evaluation; a
+    file-size limit at its next checkpoint; then resume=true finishes it."""
     out = tmp_path / "out"
     cmd = [*TRAIN, f"out_dir={out}", *SHORT]
     first = start(cmd)
-    wait_for(lambda: list(out.glob("*/mcap/train-00000.mcap")), first, "a first MCAP file")
-    run_dir = next(out.iterdir())
-    # A second trainer (resume=true would set the live file aside) and an evaluation: refused at once.
-    before = snapshot(run_dir)
-    for second in ([*cmd, "resume=true"], [*EVALUATE, str(run_dir), "--no-progress"]):
-        p = run(second)
-        assert p.returncode == cli.BAD_INPUT, p.stderr
-        assert f"is being written by process {first.pid}" in one_line(p.stderr)
-    if first.poll() is None:  # (the first kept writing: compare what the refusals could have touched)
-        assert {k: v for k, v in snapshot(run_dir).items() if k in before and not k.startswith("mcap/")} == \
-               {k: v for k, v in before.items() if not k.startswith("mcap/")}
-    assert (run_dir / "mcap" / "train-00000.mcap").is_file() and not list((run_dir / "mcap").glob("set-aside-*"))
-
-    # Ctrl-C after the first checkpoint: one line, 130, every MCAP file closed whole.
-    ckpt = run_dir / "checkpoints" / "latest.pt"
-    wait_for(ckpt.exists, first, "a first checkpoint")
+    wait_for(lambda: list(out.glob("*/checkpoints/latest.pt")), first, "a first checkpoint")
     first.send_signal(signal.SIGINT)
+    run_dir = next(out.iterdir())
+    ckpt = run_dir / "checkpoints" / "latest.pt"
+    # Ctrl-C after the first checkpoint: one line, 130, every MCAP file closed whole.
     _, err = first.communicate(timeout=120)
     assert first.returncode == cli.INTERRUPTED == 130, err
     m = INTERRUPTED.match(one_line(err))
@@ -144,7 +154,10 @@ def test_a_run_survives_a_second_writer_signals_and_a_file_size_limit(tmp_path):
     # SIGTERM in an evaluation (of the checkpoint's agent): one line, 143, its file closed whole.
     ev = start([*EVALUATE, str(run_dir), "--trials", "50", "--no-progress"])
     eval_file = run_dir / "mcap" / "eval-00000.mcap"
-    wait_for(lambda: eval_file.exists() and eval_file.stat().st_size > 20_000, ev, "an evaluated trial")
+    wait_for(lambda: eval_file.exists() and eval_file.stat().st_size > 0, ev, "the evaluation's file")
+    time.sleep(0.5)
+    header = eval_file.stat().st_size  # (written at once when the file is opened)
+    wait_for(lambda: eval_file.stat().st_size > header, ev, "an evaluated trial")
     ev.send_signal(signal.SIGTERM)
     _, err = ev.communicate(timeout=120)
     assert ev.returncode == cli.TERMINATED == 143, err
