@@ -8,6 +8,8 @@
 
     python -m dynarm.bench train [--task DynArmEnv2] [--episodes 200] [--threads 1]
 
+    python -m dynarm.bench startup [--commands train evaluate watch] [--episodes 2] [--trials 5] [--run RUN]
+
 ``baselines``: the evaluation protocol (seeded DynArmEnv2 scenarios) run by two policies that
 need no training: uniform random actions (traditional execution) and IK alone (guided
 execution at rate 0) — the floor and the scripted reference for a learned policy.
@@ -30,12 +32,20 @@ store, update), end to end.
 step math compiled), twice — recording every step to MCAP, and not recording — with
 env steps/s, updates/s, what recording costs, and the wall clock projected for the
 task's full budget.
+
+``startup``: what a user waits for. Each command (a short training run, ``dynarm.evaluate RUN
+--set crossing``, ``dynarm-watch RUN --set crossing --save``) runs in a fresh process twice:
+cold (empty compile caches: a fresh temporary cache directory) and warm (again, with the
+caches the cold run left). Printed, as a markdown table: seconds from the command to the end
+of its first env step (the env writes that time to ``DYNARM_STARTUP_MARK``) and in all. The
+evaluated run is copied to a temporary directory first, so the committed one is left alone.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import torch
 
@@ -395,8 +405,6 @@ STEPS_PER_EPISODE = 46.6
 def bench_train(task: str, episodes: int, threads: int, learning_starts: int) -> dict:
     import tempfile
 
-    from pathlib import Path
-
     from hydra import compose, initialize_config_dir
 
     from dynarm import train as trainer
@@ -424,6 +432,72 @@ def bench_train(task: str, episodes: int, threads: int, learning_starts: int) ->
                 projected_min=full * STEPS_PER_EPISODE * per_step_full / 60)
 
 
+# ---------------------------------------------------------------------------- startup
+STARTUP_COMMANDS = ("train", "evaluate", "watch")
+# a committed run (compile: true), in the repository beside this package
+STARTUP_RUN = Path(__file__).resolve().parents[1] / "results/runs/matrix/DynArmEnv2-varied-sac-improved-s0"
+
+
+def _startup_argv(what: str, work: Path, run: Path, episodes: int, trials: int, set_name: str) -> list[str]:
+    """The command line of ``what``, its outputs under ``work``."""
+    if what == "train":
+        return ["-m", "dynarm.train", "task=DynArmEnv2", f"episodes={episodes}", "eval.at_end=false", "progress=false",
+                f"run_dir={work / 'run'}"]
+    import shutil
+
+    copy = work / run.name
+    shutil.copytree(run, copy, ignore=shutil.ignore_patterns("mcap", "suite"))  # no earlier results to refuse
+    if what == "evaluate":
+        return ["-m", "dynarm.evaluate", str(copy), "--set", set_name, "--trials", str(trials), "--no-progress"]
+    return ["-m", "dynarm.tools.watch", str(copy), "--set", set_name, "--trials", str(trials), "--save",
+            str(work / "watch.rrd"), "--quiet"]
+
+
+def time_command(argv: list[str], env: dict, mark: Path) -> tuple[float, float]:
+    """(seconds to the end of the first env step, seconds in all) of ``python argv`` in a fresh
+    process with environment ``env``; SystemExit with its last error line if it fails."""
+    import subprocess
+
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, *argv], env={**env, "DYNARM_STARTUP_MARK": str(mark)}, capture_output=True,
+                       text=True)
+    total = time.monotonic() - t0
+    if p.returncode != 0 or not mark.is_file():
+        last = (p.stderr.strip().splitlines() or ["no env step taken"])[-1]
+        raise SystemExit(f"error: python {' '.join(argv[:2])} failed (exit {p.returncode}): {last}")
+    return float(mark.read_text()) - t0, total
+
+
+def bench_startup(commands: list[str], run: Path, episodes: int, trials: int, set_name: str) -> list[dict]:
+    """Cold and warm start-up of each of ``commands`` (rows of :func:`print_startup`)."""
+    import os
+    import tempfile
+
+    rows = []
+    for what in commands:
+        with tempfile.TemporaryDirectory(prefix=f"dynarm-startup-{what}-") as tmp:
+            cache = Path(tmp) / "cache"
+            # Every compile cache of the process under one fresh directory, kept for the warm run.
+            env = {**os.environ, "XDG_CACHE_HOME": str(cache), "TORCHINDUCTOR_CACHE_DIR": str(cache / "inductor"),
+                   "PYTHONUNBUFFERED": "1"}
+            for caches in ("cold", "warm"):
+                work = Path(tmp) / caches
+                work.mkdir()
+                argv = _startup_argv(what, work, run, episodes, trials, set_name)
+                first, total = time_command(argv, env, work / "first_step")
+                rows.append(dict(command=what, caches=caches, first_step_s=first, total_s=total,
+                                 argv=" ".join(argv[1:3])))
+    return rows
+
+
+def print_startup(rows: list[dict]) -> None:
+    """The table of bench_startup, in markdown."""
+    print("| command | caches | to first env step (s) | in all (s) |")
+    print("|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['argv']} | {r['caches']} | {r['first_step_s']:.1f} | {r['total_s']:.1f} |")
+
+
 @cli.entry_point()
 def main(argv: list[str] | None = None) -> int:
     p = cli.OneLineParser(prog="python -m dynarm.bench", description="dynarm benchmarks")
@@ -446,6 +520,13 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--episodes", type=int, default=200)
     t.add_argument("--threads", type=int, default=1, help="torch threads of the training process")
     t.add_argument("--learning-starts", type=int, default=500, help="env steps before the first update")
+    st = sub.add_parser("startup", help="seconds from a command to its first env step, cold and warm compile caches")
+    st.add_argument("--commands", nargs="+", default=list(STARTUP_COMMANDS), choices=STARTUP_COMMANDS)
+    st.add_argument("--episodes", type=int, default=2, help="episodes of the short training run")
+    st.add_argument("--trials", type=int, default=5, help="trials of evaluate and watch")
+    st.add_argument("--set", dest="set_name", default="crossing", help="suite set of evaluate and watch")
+    st.add_argument("--run", type=Path, default=STARTUP_RUN, help="run that evaluate and watch load "
+                    "(default: results/runs/matrix/DynArmEnv2-varied-sac-improved-s0)")
     b = sub.add_parser("baselines", help="random and IK-only policies on the evaluation scenarios")
     b.add_argument("--trials", type=int, default=500)
     a = p.parse_args(argv)
@@ -467,6 +548,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"recording costs {100 * r['recording_share']:.1f} % of a training step's wall clock (target <= 5 %)")
         print(f"projected full run ({r['full_episodes']} episodes x {STEPS_PER_EPISODE} steps, one update per step): "
               f"{r['projected_min']:.0f} min")
+        return 0
+    if a.what == "startup":
+        if not (a.run / "config.yaml").is_file():
+            p.error(f"{a.run}: no run directory (config.yaml)")
+        print("start-up of each command in a fresh process: cold = empty compile caches, warm = the same caches again")
+        print_startup(bench_startup(a.commands, a.run.resolve(), a.episodes, a.trials, a.set_name))
         return 0
     if a.what == "baselines":
         torch.set_num_threads(1)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import functools
 import inspect
+import os
+import time
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -24,6 +26,10 @@ from dynarm.task.scenarios import make_scenarios
 from dynarm.task.placement import PLACEMENTS, between_placements
 from dynarm.task.starts import TRIES, first_clear
 from dynarm.task.targets import wide_targets
+
+# ``python -m dynarm.bench startup`` names a file here: the first step of the process writes
+# its time.monotonic() (a clock shared by all processes) into it, once.
+_STARTUP_MARK = os.environ.get("DYNARM_STARTUP_MARK")
 
 # ManiSkill's own keywords; every other keyword is a task parameter.
 _MANISKILL_KEYS = set(inspect.signature(BaseEnv.__init__).parameters) - {"self"}
@@ -270,6 +276,11 @@ class DynArmEnv(BaseEnv):
         obs, reward, terminated, _, info = super().step(q_next)
         truncated = self.elapsed_steps >= self.max_episode_steps
         info["terminated"], info["truncated"] = terminated, truncated
+        global _STARTUP_MARK
+        if _STARTUP_MARK:
+            with open(_STARTUP_MARK, "w") as f:
+                f.write(repr(time.monotonic()))
+            _STARTUP_MARK = None
         return obs, reward, terminated, truncated, info
 
     def _check_action(self, action) -> torch.Tensor:
