@@ -418,6 +418,7 @@ def bench_train(task: str, episodes: int, threads: int, learning_starts: int) ->
             cfg = compose("train", overrides=[
                 f"task={task}", f"episodes={n}", f"train.learning_starts={learning_starts}",
                 f"torch_threads={threads}", f"record={str(record).lower()}", "eval.at_end=false", "progress=false",
+                "compile=true",  # as a full run compiles: a short one would not (compile=auto)
                 f"run_dir={tmp}/{name}"])
             out[name] = train(resolve_config(cfg))
         full = compose("train", overrides=[f"task={task}"]).task.train_episodes

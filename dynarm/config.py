@@ -325,6 +325,12 @@ class Evaluation:
     at_end: Flag = True  # evaluate when training finishes
 
 
+# Compiling the step math costs tens of seconds (the first time on a machine; seconds once its
+# kernels are cached) and saves about 0.7 ms of a 2.3 ms step (python -m dynarm.bench env):
+# at about 47 steps an episode that is repaid within some 1,000 episodes.
+COMPILE_FROM_EPISODES = 1000
+
+
 @dataclass(config=SCHEMA)
 class RunSettings:
     """A run's own settings: every key of its config but ``task``, ``algo``, ``eval.task_config``
@@ -343,7 +349,9 @@ class RunSettings:
     # if finished (sweeps continued across sessions)
     resume: Annotated[bool | str, OneOf((True, False, "auto"))] = False
     progress: Flag = True  # progress bar
-    compile: Flag = True  # fuse the env's per-step math with torch.compile (eager if it cannot compile)
+    # fuse the env's per-step math with torch.compile (eager if it cannot compile); auto: only in
+    # runs of COMPILE_FROM_EPISODES episodes or more, where the faster steps repay the compile wait
+    compile: Annotated[bool | str, OneOf((True, False, "auto"))] = "auto"
     record: Flag = True  # false: write no MCAP (only for measuring what recording costs; nothing to analyse)
     # runs go to <out_dir>/<task>[-<reading>]-<algo>-<variant>-s<seed>[-<hash of the other overrides>]
     out_dir: Text = "datasets"

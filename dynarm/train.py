@@ -45,6 +45,8 @@ def resolve_config(cfg: DictConfig, overrides_name: str = "") -> dict:
     c.pop("hydra", None)
     c = {"config_version": config.CONFIG_VERSION, **c}  # the layout this dynarm writes (config.migrate)
     rundir.check_settings(c)
+    if c["compile"] == "auto":  # compiled step math only where it pays back
+        c["compile"] = c["episodes"] >= config.COMPILE_FROM_EPISODES
     if c["device"] == "auto":
         c["device"] = "cuda" if c["sim_backend"] == "physx_cuda" else "cpu"
     # Task: checked against the schema (types, shapes, ranges); the variant sets the switches.

@@ -14,13 +14,16 @@ tensor ops on tensors of a few dozen numbers: dispatch, not arithmetic, is their
 and, with ``compile=True``, runs each through ``torch.compile`` (one fused kernel each
 instead of many small ops; ``python -m dynarm.bench env`` prints both). Compiled and eager
 results agree to float32 rounding, not bit for bit, so a run records which it used. Where
-compilation fails (no C++ toolchain, say) the kernels warn once and stay eager.
+compilation fails (no C++ toolchain, say) the kernels warn once and stay eager. The compiled
+kernels are kept in the user's cache (:func:`use_user_cache`): only a process's first compile
+on a machine builds them; later ones load them (``python -m dynarm.bench startup``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import warnings
 from collections.abc import Callable
 
@@ -89,10 +92,21 @@ class StepKernels:
         self.compiled = False
 
 
+def use_user_cache() -> str:
+    """Point torch inductor's on-disk cache at ``$XDG_CACHE_HOME/dynarm/inductor`` (default
+    ``~/.cache/dynarm/inductor``) unless ``TORCHINDUCTOR_CACHE_DIR`` already names one; returns
+    the directory. Inductor's own default is under /tmp, which a reboot or a cleaner empties,
+    and then every command compiles its kernels again. Inductor reads the variable when it
+    first compiles (and hands it to its compile workers)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", os.path.join(base, "dynarm", "inductor"))
+
+
 class _Compiled:
     """``torch.compile(fn)``, or ``fn`` itself once compilation has failed."""
 
     def __init__(self, fn: Callable, owner: StepKernels):
+        use_user_cache()
         self.eager, self.owner = fn, owner
         self.fn = torch.compile(fn, dynamic=False)
 
