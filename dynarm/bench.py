@@ -454,19 +454,26 @@ def _startup_argv(what: str, work: Path, run: Path, episodes: int, trials: int, 
             str(work / "watch.rrd"), "--quiet"]
 
 
-def time_command(argv: list[str], env: dict, mark: Path) -> tuple[float, float]:
-    """(seconds to the end of the first env step, seconds in all) of ``python argv`` in a fresh
-    process with environment ``env``; SystemExit with its last error line if it fails."""
+def time_command(argv: list[str], env: dict, mark: Path) -> tuple[float, float, float]:
+    """(seconds to the end of the first env step, seconds in all, CPU seconds in all) of
+    ``python argv`` in a fresh process with environment ``env``; SystemExit with its last error
+    line if it fails. CPU seconds (the process and its compile workers, user and system) are
+    steadier than the wall clock where other processes load the machine."""
+    import resource
     import subprocess
 
-    t0 = time.monotonic()
+    def cpu() -> float:
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return r.ru_utime + r.ru_stime
+
+    cpu0, t0 = cpu(), time.monotonic()
     p = subprocess.run([sys.executable, *argv], env={**env, "DYNARM_STARTUP_MARK": str(mark)}, capture_output=True,
                        text=True)
-    total = time.monotonic() - t0
+    total, cpu_total = time.monotonic() - t0, cpu() - cpu0
     if p.returncode != 0 or not mark.is_file():
         last = (p.stderr.strip().splitlines() or ["no env step taken"])[-1]
         raise SystemExit(f"error: python {' '.join(argv[:2])} failed (exit {p.returncode}): {last}")
-    return float(mark.read_text()) - t0, total
+    return float(mark.read_text()) - t0, total, cpu_total
 
 
 def bench_startup(commands: list[str], run: Path, episodes: int, trials: int, set_name: str) -> list[dict]:
@@ -485,18 +492,17 @@ def bench_startup(commands: list[str], run: Path, episodes: int, trials: int, se
                 work = Path(tmp) / caches
                 work.mkdir()
                 argv = _startup_argv(what, work, run, episodes, trials, set_name)
-                first, total = time_command(argv, env, work / "first_step")
-                rows.append(dict(command=what, caches=caches, first_step_s=first, total_s=total,
-                                 argv=" ".join(argv[1:3])))
+                first, total, cpu = time_command(argv, env, work / "first_step")
+                rows.append(dict(command=what, caches=caches, first_step_s=first, total_s=total, cpu_s=cpu))
     return rows
 
 
 def print_startup(rows: list[dict]) -> None:
     """The table of bench_startup, in markdown."""
-    print("| command | caches | to first env step (s) | in all (s) |")
-    print("|---|---|---|---|")
+    print("| command | caches | to first env step (s) | in all (s) | CPU in all (s) |")
+    print("|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['argv']} | {r['caches']} | {r['first_step_s']:.1f} | {r['total_s']:.1f} |")
+        print(f"| {r['command']} | {r['caches']} | {r['first_step_s']:.1f} | {r['total_s']:.1f} | {r['cpu_s']:.1f} |")
 
 
 @cli.entry_point()
@@ -553,7 +559,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.what == "startup":
         if not (a.run / "config.yaml").is_file():
             p.error(f"{a.run}: no run directory (config.yaml)")
-        print("start-up of each command in a fresh process: cold = empty compile caches, warm = the same caches again")
+        print(f"start-up in a fresh process, cold (empty compile caches) and warm (the same caches again): "
+              f"train = {a.episodes} DynArmEnv2 episodes; evaluate, watch = {a.run.name} --set {a.set_name} "
+              f"--trials {a.trials}")
         print_startup(bench_startup(a.commands, a.run.resolve(), a.episodes, a.trials, a.set_name))
         return 0
     if a.what == "baselines":

@@ -41,7 +41,17 @@ def test_bench_env_prints_rates_and_their_ratio():
     assert re.search(r"ratio DynArmEnv2 / Empty-v1 = [\d.]+ compiled, [\d.]+ eager", p.stdout)
 
 
-@pytest.mark.parametrize("args", [["nosuch"], ["baselines", "--trials", "x"], []])
+def test_bench_startup_prints_cold_and_warm_seconds_to_the_first_step(tmp_path):
+    # One short training run (eager at one episode: no compile wait), cold then warm.
+    p = bench("startup", "--commands", "train", "--episodes", "1")
+    assert p.returncode == 0, p.stderr[-2000:]
+    rows = re.findall(r"^\| train \| (cold|warm) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|$", p.stdout, re.M)
+    assert [r[0] for r in rows] == ["cold", "warm"], p.stdout
+    for _, first, total, cpu in rows:
+        assert 0 < float(first) <= float(total) and float(cpu) > 0
+
+
+@pytest.mark.parametrize("args", [["nosuch"], ["baselines", "--trials", "x"], [], ["startup", "--run", "nosuch"]])
 def test_bench_bad_arguments_are_one_line_and_exit_2(args):
     p = bench(*args)
     assert p.returncode == 2

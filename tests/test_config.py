@@ -266,6 +266,16 @@ def test_every_schema_class_is_a_structured_config(cls):
     assert set(node) == {f.name for f in dataclasses.fields(cls)}
 
 
+def test_compile_auto_compiles_the_step_math_of_long_runs_only():
+    from dynarm.train import resolve_config
+
+    n = config.COMPILE_FROM_EPISODES
+    with initialize_config_module("dynarm.conf", version_base=None):
+        runs = [resolve_config(compose("train", overrides=o)) for o in (
+            [f"episodes={n - 1}"], [f"episodes={n}"], ["episodes=30", "compile=true"], ["compile=false"])]
+    assert [c["compile"] for c in runs] == [False, True, True, False]
+
+
 def test_hydra_composes_the_schema_defaults():
     from dynarm.train import resolve_config
 
@@ -275,6 +285,7 @@ def test_hydra_composes_the_schema_defaults():
     want = config.defaults("DynArmEnv2")
     assert c.pop("run_dir").endswith("DynArmEnv2-sac-improved-s0") and want.pop("run_dir") is None
     assert c.pop("device") == "cpu" and want.pop("device") == "auto"
+    assert c.pop("compile") is True and want.pop("compile") == "auto"  # 10,000 episodes: compiled
     c["eval"].pop("task_config")
     assert c == want
     assert ddpg["algo"] == config.defaults(algo="ddpg")["algo"] and ddpg["episodes"] == 5000

@@ -11,6 +11,8 @@ when :func:`make_env` first runs.
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from typing import TYPE_CHECKING
 
 from dynarm import TASK_IDS
@@ -27,6 +29,17 @@ def obs_dim(task_config: dict) -> int:
     return OBS_DIMS[task_config["observation"]]
 
 
+def _import_on_first_use(name: str) -> None:
+    """Module ``name`` in sys.modules, to be executed when an attribute of it is first read (the
+    standard library's recipe, importlib.util.LazyLoader); nothing if it is imported already."""
+    if name in sys.modules or (spec := importlib.util.find_spec(name)) is None:
+        return
+    spec.loader = importlib.util.LazyLoader(spec.loader)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+
+
 def make_env(task: str, *, num_envs: int = 1, sim_backend: str = "physx_cpu", task_config: dict | None = None,
              **overrides) -> DynArmEnv:
     """The unwrapped task env (the trainer handles time limits and resets itself).
@@ -38,6 +51,9 @@ def make_env(task: str, *, num_envs: int = 1, sim_backend: str = "physx_cpu", ta
         raise ConfigError(f"unknown task {task!r}; available: {', '.join(TASK_IDS)}")
     import gymnasium as gym
 
+    # ManiSkill's controllers import pytorch_kinematics, whose IK module imports pyplot for its
+    # plots: about a quarter of ManiSkill's import time, for a module no env uses.
+    _import_on_first_use("matplotlib.pyplot")
     if task_config is not None:
         overrides["task_config"] = task_config
     env = gym.make(TASK_IDS[task], num_envs=num_envs, sim_backend=sim_backend, render_backend="none", **overrides)
