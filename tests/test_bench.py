@@ -41,7 +41,7 @@ def test_bench_env_prints_rates_and_their_ratio():
     assert re.search(r"ratio DynArmEnv2 / Empty-v1 = [\d.]+ compiled, [\d.]+ eager", p.stdout)
 
 
-def test_bench_startup_prints_cold_and_warm_seconds_to_the_first_step(tmp_path):
+def test_bench_startup_prints_cold_and_warm_seconds_to_the_first_step():
     # One short training run (eager at one episode: no compile wait), cold then warm.
     p = bench("startup", "--commands", "train", "--episodes", "1")
     assert p.returncode == 0, p.stderr[-2000:]
