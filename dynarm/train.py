@@ -66,7 +66,21 @@ def resolve_config(cfg: DictConfig, overrides_name: str = "") -> dict:
         if overrides_name:  # a short hash: the overrides themselves may hold characters no path should
             name += "-" + hashlib.sha256(overrides_name.encode()).hexdigest()[:8]
         c["run_dir"] = str(Path(c["out_dir"]) / name)
+    if c["compile"] == "auto":  # compiled step math only where it pays back; a run goes on as it began
+        began = _recorded(Path(c["run_dir"]), "compile")
+        c["compile"] = began if isinstance(began, bool) else c["episodes"] >= config.COMPILE_FROM_EPISODES
     return c
+
+
+def _recorded(run_dir: Path, key: str):
+    """The value of ``key`` in the config of the run in ``run_dir``; None where there is none (or it
+    cannot be read: opening the run then says why)."""
+    if not (run_dir / "config.yaml").is_file():
+        return None
+    try:
+        return rundir.read_config(run_dir).get(key)
+    except ConfigError:
+        return None
 
 
 def open_run(c: dict) -> dict | None:
