@@ -277,6 +277,20 @@ def test_compile_auto_compiles_the_step_math_of_long_runs_only():
     assert [c["compile"] for c in runs] == [False, True, True, False]
 
 
+def test_compile_auto_goes_on_as_a_run_began(tmp_path):
+    """A short run begun compiled (before compile=auto, or with compile=true) resumes compiled."""
+    from dynarm import rundir
+    from dynarm.train import resolve_config
+
+    with initialize_config_module("dynarm.conf", version_base=None):
+        began = resolve_config(compose("train", overrides=["episodes=30", "compile=true", f"run_dir={tmp_path / 'r'}"]))
+        Path(began["run_dir"]).mkdir()
+        rundir.write_config(Path(began["run_dir"]), began)
+        again = resolve_config(compose("train", overrides=["episodes=30", f"run_dir={tmp_path / 'r'}", "resume=true"]))
+        fresh = resolve_config(compose("train", overrides=["episodes=30", f"run_dir={tmp_path / 'other'}"]))
+    assert (again["compile"], fresh["compile"]) == (True, False)
+
+
 def test_hydra_composes_the_schema_defaults():
     from dynarm.train import resolve_config
 
