@@ -1,11 +1,16 @@
-"""Developer sessions: `nox -s tests`, `nox -s lint`, `nox -s analyze [-- run dirs...]`, `nox -s bench`.
+"""Developer sessions: `nox -s tests`, `nox -s lint`, `nox -s analyze [-- run dirs...]`, `nox -s bench`,
+`nox -s mutants [-- mutant name globs]`.
 
 Each session installs the project into its own virtual environment the way the README
 does (CPU torch wheel first, so a plain `torch` requirement cannot pull a CUDA build;
 override with DYNARM_TORCH="torch==X" or DYNARM_TORCH="" to keep what pip chooses).
 """
 
+import json
 import os
+import shutil
+from collections import Counter
+from pathlib import Path
 
 import nox
 
@@ -48,3 +53,99 @@ def lint(session: nox.Session) -> None:
     """ruff over the package, the tools, the tests and this file (no project install needed)."""
     session.install("ruff>=0.6")
     session.run("ruff", "check", "dynarm", "tools", "tests", "noxfile.py", *session.posargs)
+
+
+# The mutation check: mutmut 3 rather than cosmic-ray 8. cosmic-ray starts a fresh interpreter per
+# mutant (importing torch alone takes seconds) and rewrites the sources in place; mutmut imports once,
+# forks a worker per mutant and runs only the tests that executed the mutated function (recorded in one
+# stats run), so the few hundred mutants below take minutes, not hours. Its limits, both covered
+# otherwise: it mutates function bodies only (not module-level declarations such as the reward table's
+# weights, which tests/test_reward_from_state.py pins by value), and it skips decorated functions other
+# than static and class methods (ScenarioSet.digest, a property: tests/test_suite_digest.py).
+MUTATED = (  # where a silent bug changes the science
+    "dynarm/task/rewards.py",  # the reward terms, beta and the guidance rate
+    "dynarm/task/guidance.py",  # the executed joint step
+    "dynarm/task/kernels.py",  # the step math that feeds them
+    "dynarm/task/geometry.py",  # d_obs, the table, start clearance
+    "dynarm/task/suite.py",  # the evaluation suite's digest and scenario generator
+    "dynarm/trial_stats.py",  # Table 3 and the Wilson intervals
+    "dynarm/tools/stats.py",  # bootstrap, IQM, probability of improvement, convergence
+)
+MUTANT_TESTS = (  # the fast tests over those modules: pure math, no simulator, no recorded datasets
+    "tests/test_task_parts.py", "tests/test_trial_stats.py",
+    "tests/test_suite_digest.py", "tests/test_suite.py", "tests/test_stats_rliable.py",
+    "tests/test_science_mutants.py",
+)
+# Tests in those files that build the simulated env or train (5 s to 5 min each here): left out, as
+# the faster tests above cover the same functions by hand values (and so does the env-level
+# tests/test_reward_from_state.py, left out whole).
+MUTANT_SLOW_TESTS = (
+    "test_per_trial_results_of_the_suite_agree_with_the_aggregates_and_meet_scene_by_scene",
+    "test_between_fraction_mixes_the_paper_scene_with_placed_cylinders", "test_gym_ids_are_registered_once",
+    "test_import_dynarm_loads_no_simulator",
+    "test_varied_reading_varies_the_training_scenes_and_keeps_the_collision_penalty_whole",
+    "test_bounded_r_avoid_is_the_paper_curve_rescaled_to_zero_at_d_b",
+    "test_reachable_reading_sets_the_options_and_the_env_uses_them",
+    "test_a_policy_exported_before_the_ensemble_networks_loads_as_the_same_function",
+    "test_paper_reading_training_resets_are_unchanged_by_the_new_options",
+)
+MUTMUT = "mutmut==3.10.0"
+
+
+@nox.session
+def mutants(session: nox.Session) -> None:
+    """Mutation check of the science modules (:data:`MUTATED`) against their fast tests; prints each
+    surviving mutant's diff and, per module, the mutants tried, killed and surviving. Slow (see the
+    README's developer section), so not part of the test suite or CI. `-- NAME_GLOB ...` runs only
+    mutants whose names match (e.g. `"dynarm.task.rewards.*"`)."""
+    if TORCH:
+        session.install(TORCH)
+    session.install(".[test]", MUTMUT)
+    # The tests must import the mutated copy only: no installed dynarm (an editable install's finder
+    # would map dynarm.tools to the real tools/ folder, bypassing the copy).
+    session.run("python", "-m", "pip", "uninstall", "-y", "-q", "dynarm")
+    scratch = Path(session.create_tmp()).resolve() / "mutants-copy"
+    shutil.rmtree(scratch, ignore_errors=True)
+    # The installed layout (tools/ as dynarm/tools, tasks/ as dynarm/task_configs), so that mutmut's copy
+    # of dynarm/ is the whole package.
+    shutil.copytree("dynarm", scratch / "dynarm", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree("tools", scratch / "dynarm" / "tools", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree("tasks", scratch / "dynarm" / "task_configs")
+    shutil.copytree("tests", scratch / "tests", ignore=shutil.ignore_patterns("__pycache__"))
+    settings = {"source_paths": ["dynarm"], "only_mutate": list(MUTATED), "process_isolation": "forkserver",
+                "pytest_add_cli_args": ["-p", "no:cacheprovider", "-k", f"not ({' or '.join(MUTANT_SLOW_TESTS)})"],
+                "pytest_add_cli_args_test_selection": list(MUTANT_TESTS)}
+    (scratch / "pyproject.toml").write_text(Path("pyproject.toml").read_text() + "\n[tool.mutmut]\n"
+                                             + "".join(f"{k} = {json.dumps(v)}\n" for k, v in settings.items()))
+    session.chdir(scratch)
+    session.run("mutmut", "run", "--max-children", str(min(4, os.cpu_count() or 1)), *session.posargs,
+                env={"OMP_NUM_THREADS": "1"})
+    tally, survivors = _mutant_tally(scratch / "mutants")
+    for name in survivors:
+        session.run("mutmut", "show", name, silent=False)
+    session.log(f"{'module':<28} {'tried':>6} {'killed':>6} {'survived':>8}")
+    for module in sorted(tally):
+        t = tally[module]
+        session.log(f"{module:<28} {t['tried']:>6} {t['killed']:>6} {t['survived']:>8}")
+    session.log(f"{len(survivors)} surviving mutants" + (": " + " ".join(survivors) if survivors else ""))
+
+
+def _mutant_tally(mutants_dir: Path) -> tuple[dict[str, Counter], list[str]]:
+    """Per module (dotted name): mutants tried (given a verdict), killed, survived (a verdict other than
+    killed: survived, no covering test, timeout...); and the surviving mutants' names. From the exit codes
+    mutmut keeps in ``<module>.py.meta`` (1 or 3: a test failed, killed; None: not run this time)."""
+    tally: dict[str, Counter] = {}
+    survivors = []
+    for meta in sorted(mutants_dir.rglob("*.py.meta")):
+        module = meta.relative_to(mutants_dir).with_suffix("").with_suffix("").as_posix().replace("/", ".")
+        for name, code in json.loads(meta.read_text())["exit_code_by_key"].items():
+            if code is None:
+                continue
+            t = tally.setdefault(module, Counter())
+            t["tried"] += 1
+            if code in (1, 3):
+                t["killed"] += 1
+            else:
+                t["survived"] += 1
+                survivors.append(name)
+    return tally, survivors

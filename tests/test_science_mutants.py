@@ -1,0 +1,281 @@
+"""Hand values for the science code that the mutation check (`nox -s mutants`) found unpinned: each
+reward term, beta, the guidance rate, the executed joint step and the statistics at inputs chosen so
+that a changed constant, operator, comparison or argument gives another number. The expected values
+are written out here (numbers, or numpy/math formulas), never computed by the code under test."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from dynarm.task import guidance, rewards
+from dynarm.tools import stats
+from dynarm.trial_stats import table3, wilson_interval
+
+torch.set_num_threads(1)
+
+
+def _t(*values) -> torch.Tensor:
+    return torch.tensor(values, dtype=torch.float64)
+
+
+# ------------------------------------------------------------------------- reward terms
+def test_r_target_hand_values():
+    # outside the delta ball (d > delta): plain progress; at the edge the gain is 1 either way;
+    # inside: progress * delta / d; at d = 0 the gain is capped by d >= 1e-6.
+    got = rewards.r_target(_t(0.5, 0.3, 0.10, 0.05, 1e-7), _t(0.3, 0.5, 0.08, 0.02, 0.0), 0.1)
+    expect = [0.2, -0.2, 0.02 * 0.1 / 0.08, 0.03 * 0.1 / 0.02, 1e-7 * 0.1 / 1e-6]
+    assert got.tolist() == pytest.approx(expect, rel=1e-12)
+
+
+def test_r_avoid_hand_values_paper_and_bounded():
+    d = _t(-0.5, 0.0, 0.05, 0.2, 1.0)
+    assert rewards.r_avoid(d, 2.0).tolist() == pytest.approx([-1.0, -1.0, -1 / 1.05**2, -1 / 1.2**2, -0.25])
+    floor = 1 / 1.1**3  # d_b = 0.1, rho = 3: -1 at contact, 0 from d_b on
+    expect = [-1.0, -1.0, -(1 / 1.05**3 - floor) / (1 - floor), 0.0, 0.0]
+    assert rewards.r_avoid(d, 3.0, 0.1).tolist() == pytest.approx(expect, rel=1e-12)
+
+
+def test_r_done_hand_values():
+    success = torch.tensor([True, False, True, False])
+    collision = torch.tensor([False, True, True, False])
+    assert rewards.r_done(success, collision, 30.0, -15.0).tolist() == [30.0, -15.0, -15.0, 0.0]
+    assert rewards.r_done(success, collision, 7.0, -2.0).dtype == torch.get_default_dtype()
+
+
+def test_r_energy_hand_values_over_the_last_axis():
+    qdot = _t(0.0, 0.5, -1.0, 2.0, 0.0, 0.0)[None].repeat(2, 1)
+    qdot[1] = 0.1
+    e = -(math.tanh(0.25) + math.tanh(1.0) + math.tanh(4.0))
+    assert rewards.r_energy(qdot).tolist() == pytest.approx([e, -6 * math.tanh(0.01)], rel=1e-12)
+    # batched over leading axes: each row of the last axis is one step's six joints
+    assert rewards.r_energy(qdot[None].repeat(3, 1, 1)).shape == (3, 2)
+
+
+def test_beta_hand_values():
+    # (tanh(k_o (d - d_b)) + 1) / 2 = 1 / (1 + exp(-2 k_o (d - d_b)))
+    d = _t(0.0, 0.05, 0.1, 0.3)
+    expect = [1 / (1 + math.exp(-2 * 20.0 * (x - 0.1))) for x in d.tolist()]
+    assert rewards.beta(d, 20.0, 0.1).tolist() == pytest.approx(expect, rel=1e-12)
+    assert float(rewards.beta(_t(0.1), 5.0, 0.1)) == 0.5
+
+
+@pytest.mark.parametrize("episode, max_episode, rate", [
+    (0, 7, 0.0), (3, 7, 2 / 3), (7, 7, 1.0), (100, 7, 1.0), (1, 1, 1.0), (0, 1, 0.0), (5, 0, 1.0), (5, -3, 1.0),
+])
+def test_guidance_rate_hand_values(episode, max_episode, rate):
+    assert rewards.guidance_rate(episode, max_episode) == pytest.approx(rate, abs=1e-15)
+
+
+# ------------------------------------------------------------------------- the table and its totals
+def _values():
+    return {"R_target": _t(1.0, 2.0), "R_avoid": _t(-0.5, -0.25), "R_done": _t(0.0, 30.0),
+            "R_energy": _t(-2.0, -4.0), "beta": _t(0.25, 0.75)}
+
+
+def test_paper_table_declares_each_terms_share_and_weight():
+    assert [(t.name, t.weight, t.blend) for t in rewards.PAPER_TABLE] == [
+        ("R_target", 1.0, "beta"), ("R_avoid", 1.0, "beta"), ("R_done", 1.0, "beta"), ("R_energy", 1.0, "energy")]
+
+
+@pytest.mark.parametrize("adaptive, outside, expect", [
+    (True, False, [0.25 * 0.5 + 0.75 * -2.0, 0.75 * 31.75 + 0.25 * -4.0]),
+    (True, True, [0.25 * 0.5 + 0.75 * -2.0 + 0.0, 0.75 * 1.75 + 0.25 * -4.0 + 30.0]),
+    (False, False, [0.5, 31.75]),
+    (False, True, [0.5, 31.75]),
+])
+def test_with_totals_hand_values(adaptive, outside, expect):
+    cfg = {"adaptive_reward": adaptive, "done_outside_blend": outside}
+    out = rewards.with_totals(_values(), rewards.reward_table(cfg))
+    assert out["R_t"].tolist() == [0.5, 31.75]
+    assert out["reward"].tolist() == pytest.approx(expect, rel=1e-12)
+
+
+def test_reward_table_shares():
+    blends = {(a, o): [(t.name, t.blend) for t in rewards.reward_table({"adaptive_reward": a, "done_outside_blend": o})]
+              for a in (True, False) for o in (True, False)}
+    assert blends[True, False] == [("R_target", "beta"), ("R_avoid", "beta"), ("R_done", "beta"), ("R_energy", "energy")]
+    assert blends[True, True] == [("R_target", "beta"), ("R_avoid", "beta"), ("R_done", "outside"),
+                                  ("R_energy", "energy")]
+    assert blends[False, False] == blends[False, True] == [("R_target", "outside"), ("R_avoid", "outside"),
+                                                           ("R_done", "outside")]
+
+
+def test_terms_hand_values():
+    state = {"d_tar": _t(0.2), "d_obs": _t(0.05), "success": torch.tensor([False]),
+             "collision": torch.tensor([True]), "qdot": _t(1.0, 0, 0, 0, 0, 0)[None]}
+    rw = {"delta": 0.1, "rho": 2.0, "d_b": 0.1, "avoid": "paper", "success_bonus": 30.0, "collision_penalty": -15.0,
+          "k_o": 20.0}
+    t = rewards.terms(state, _t(0.25), rw)
+    assert {k: round(float(v[0]), 9) for k, v in t.items()} == {
+        "R_target": 0.05, "R_avoid": round(-1 / 1.05**2, 9), "R_done": -15.0, "R_energy": round(-math.tanh(1.0), 9),
+        "beta": round(1 / (1 + math.exp(2.0)), 9)}
+    bounded = rewards.terms(state, _t(0.25), dict(rw, avoid="bounded"))["R_avoid"]
+    floor = 1 / 1.1**2
+    assert float(bounded[0]) == pytest.approx(-(1 / 1.05**2 - floor) / (1 - floor), rel=1e-12)
+
+
+# ------------------------------------------------------------------------- the executed joint step
+Q_MIN, Q_MAX = _t(*[-3.0] * 6), _t(*[3.0] * 6)
+STEP = {"a_max": 2.0, "delta": 0.1, "dt": 0.5, "q_min": Q_MIN, "q_max": Q_MAX}
+
+
+def _step(guide, guided, d_tar, rate=0.25):
+    q = torch.zeros(1, 6, dtype=torch.float64)
+    action = _t(0.5, -0.5, 0, 0, 0, 0)[None]
+    qdot_inv = _t(0, 0, 1.0, 0, 0, 0)[None]
+    qdot_field = _t(0, 0, 0, -1.0, 0, 0)[None]
+    return guidance.next_q(q, action, qdot_inv, _t(d_tar), _t(rate), guidance=guided, guide=guide,
+                           qdot_field=qdot_field, **STEP)[0].tolist()
+
+
+@pytest.mark.parametrize("guide, guided, d_tar, qdot", [
+    # ik: (qdot_inv (1 - r) + a a_max r) g, g = min(1, d_tar / delta); a a_max = (1, -1, 0, ...)
+    ("ik", True, 0.3, [0.25, -0.25, 0.75, 0, 0, 0]),
+    ("ik", True, 0.05, [0.125, -0.125, 0.375, 0, 0, 0]),
+    # field: qdot_field (1 - r) + a a_max r g
+    ("field", True, 0.3, [0.25, -0.25, 0, -0.75, 0, 0]),
+    ("field", True, 0.05, [0.125, -0.125, 0, -0.75, 0, 0]),
+    # residual: bound(qdot_field + a a_max r g) (r = 1 without guidance); here no joint exceeds a_max
+    ("residual", True, 0.3, [0.25, -0.25, 0, -1.0, 0, 0]),
+    ("residual", True, 0.05, [0.125, -0.125, 0, -1.0, 0, 0]),
+    ("residual", False, 0.3, [1.0, -1.0, 0, -1.0, 0, 0]),
+    ("residual", False, 0.05, [0.5, -0.5, 0, -1.0, 0, 0]),
+    # traditional: a a_max
+    ("ik", False, 0.05, [1.0, -1.0, 0, 0, 0, 0]),
+    ("field", False, 0.05, [1.0, -1.0, 0, 0, 0, 0]),
+])
+def test_next_q_hand_values(guide, guided, d_tar, qdot):
+    assert _step(guide, guided, d_tar) == pytest.approx([0.5 * v for v in qdot], abs=1e-15)
+
+
+def test_next_q_residual_is_bounded_to_a_max():
+    q = torch.zeros(1, 6, dtype=torch.float64)
+    got = guidance.next_q(q, _t(1.0, 0, 0, 0, 0, 0)[None], torch.zeros(1, 6, dtype=torch.float64), _t(0.3), _t(1.0),
+                          guidance=True, guide="residual", qdot_field=_t(3.0, 2.0, 0, 0, 0, 0)[None], **STEP)
+    # field + action = (5, 2) scaled down uniformly so its largest joint is a_max = 2: (2, 0.8)
+    assert got[0].tolist() == pytest.approx([1.0, 0.4, 0, 0, 0, 0], abs=1e-15)
+
+
+def test_next_q_clips_each_joint_to_its_own_limits():
+    q = _t(2.9, -2.9, 0, 0, 0, 0)[None]
+    got = guidance.next_q(q, _t(1.0, -1.0, 0, 0, 0, 0)[None], torch.zeros(1, 6, dtype=torch.float64), _t(0.3),
+                          _t(1.0), guidance=False, a_max=2.0, delta=0.1, dt=0.5, q_min=_t(-3, -2.95, -3, -3, -3, -3),
+                          q_max=_t(3.0, 3, 3, 3, 3, 3))
+    assert got[0].tolist() == pytest.approx([3.0, -2.95, 0, 0, 0, 0], abs=1e-15)
+
+
+# ------------------------------------------------------------------------- statistics
+def test_wilson_interval_hand_values_and_levels():
+    assert wilson_interval(2, 4) == pytest.approx((0.15003899, 0.84996101), abs=1e-7)
+    z, p, n = 1.6448536269514722, 0.5, 4  # 90 %
+    centre, half = (p + z * z / (2 * n)) / (1 + z * z / n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    assert wilson_interval(2, 4, 0.90) == pytest.approx((centre - half, centre + half), abs=1e-12)
+    assert all(math.isnan(v) for v in wilson_interval(0, 0)) and all(math.isnan(v) for v in wilson_interval(3, -1))
+
+
+def test_table3_columns_hand_values():
+    trials = [{"success": True, "collision": False, "timeout": False, "return": 10.0, "length": 4},
+              {"success": False, "collision": True, "timeout": False, "return": -2.0, "length": 2},
+              {"success": True, "collision": False, "timeout": False, "return": None, "length": 6},
+              {"success": False, "collision": False, "timeout": True, "return": 4.0, "length": None}]
+    r = table3(trials)
+    assert (r["success_pct"], r["collision_pct"], r["timeout_pct"]) == (50.0, 25.0, 25.0)
+    assert r["success_ci"] == pytest.approx([15.003899, 84.996101], abs=1e-5)
+    assert (r["avg_reward"], r["reward_var"]) == pytest.approx((4.0, 24.0))  # 10, -2, 4: ddof 0
+    assert (r["avg_steps"], r["step_var"]) == pytest.approx((4.0, 8 / 3))  # 4, 2, 6
+    assert (r["avg_reward_success"], r["reward_var_success"]) == (10.0, 0.0)
+    assert (r["avg_steps_success"], r["step_var_success"]) == (5.0, 1.0)
+    none = table3([dict(trials[1])])
+    assert none["avg_reward_success"] is None and none["step_var_success"] is None
+
+
+def test_iqm_hand_values():
+    assert stats.iqm([1, 2, 3, 4, 5, 6, 7, 100]) == 4.5  # the middle half: 3, 4, 5, 6
+    assert stats.iqm([[1, 2], [np.nan, 3], [4, np.inf]]) == 2.5  # non-finite left out: 1, 2, 3, 4
+    assert math.isnan(stats.iqm([np.nan]))
+
+
+def test_bootstrap_hand_values():
+    x = np.array([[0.0, 10.0], [1.0, 20.0], [2.0, 30.0], [3.0, 40.0]])
+    point, lo, hi = stats.stratified_bootstrap_ci(x, "mean", reps=4, rng=np.random.default_rng(0))
+    assert point == 13.25
+    # the 4 replicates by hand: each column resampled with its own indices from rng.integers(0, 4, (4, 4, 2))
+    idx = np.random.default_rng(0).integers(0, 4, size=(4, 4, 2))
+    reps = np.array([np.mean([x[idx[r, :, k], k] for k in range(2)]) for r in range(4)])
+    assert (lo, hi) == pytest.approx(tuple(np.percentile(reps, [2.5, 97.5])), rel=1e-12)
+    assert stats.stratified_bootstrap_ci(x[:, 0], "iqm", reps=4)[0] == 1.5
+    assert stats.stratified_bootstrap_ci(x[:, 0], lambda a: a.max(axis=(-2, -1)), reps=4)[0] == 3.0
+    one = stats.stratified_bootstrap_ci([[5.0, 6.0]])
+    assert one[0] == 5.5 and math.isnan(one[1]) and math.isnan(one[2])
+
+
+def test_bootstrap_level_is_the_confidence():
+    x = np.arange(10.0)
+    lo90, hi90 = stats.stratified_bootstrap_ci(x, reps=500, confidence=0.9, rng=np.random.default_rng(1))[1:]
+    idx = np.random.default_rng(1).integers(0, 10, size=(500, 10, 1))
+    reps = x[idx[..., 0]].mean(axis=1)
+    assert (lo90, hi90) == pytest.approx(tuple(np.percentile(reps, [5, 95])), rel=1e-12)
+    # the default generator is seed 0 and the default level 95 %
+    idx = np.random.default_rng(0).integers(0, 10, size=(2000, 10, 1))
+    reps = x[idx[..., 0]].mean(axis=1)
+    assert stats.stratified_bootstrap_ci(x)[1:] == pytest.approx(tuple(np.percentile(reps, [2.5, 97.5])), rel=1e-12)
+
+
+def test_probability_of_improvement_hand_values():
+    # task 1: pairs (3>1, 3>2, 1=1, 1<2): (2 + 0.5) / 4; task 2: all greater, 1
+    x, y = [[3.0, 1.0], [5.0]], [[1.0, 2.0], [4.0, 0.0]]
+    point, lo, hi = stats.probability_of_improvement(x, y, reps=3, rng=np.random.default_rng(2))
+    assert point == (0.625 + 1.0) / 2
+    rng = np.random.default_rng(2)
+    per_task = []
+    for a, b in zip(x, y):
+        a, b = np.asarray(a), np.asarray(b)
+        ra, rb = a[rng.integers(0, len(a), size=(3, len(a)))], b[rng.integers(0, len(b), size=(3, len(b)))]
+        per_task.append([np.mean([(u > v) + 0.5 * (u == v) for u in ra[r] for v in rb[r]]) for r in range(3)])
+    samples = np.mean(per_task, axis=0)
+    assert (lo, hi) == pytest.approx(tuple(np.percentile(samples, [2.5, 97.5])), rel=1e-12)
+    default = stats.probability_of_improvement(x, y, reps=3, confidence=0.5)
+    assert default[0] == point and default[1] <= default[2]
+
+
+def test_probability_of_improvement_undefined_cases():
+    nan3 = [stats.probability_of_improvement([[1.0]], [[2.0], [3.0]]),
+            stats.probability_of_improvement([], []), stats.probability_of_improvement([[1.0], []], [[0.0], [1.0]])]
+    assert all(math.isnan(v) for r in nan3 for v in r)
+    point, lo, hi = stats.probability_of_improvement([[1.0]], [[0.0]])  # one run each: no interval
+    assert point == 1.0 and math.isnan(lo) and math.isnan(hi)
+    point, lo, hi = stats.probability_of_improvement([[1.0]], [[0.0, 2.0]], reps=50)  # Y has two runs
+    assert point == 0.5 and not math.isnan(lo) and lo <= hi
+
+
+def test_smooth_hand_values():
+    assert stats.smooth([1.0, 3.0, 5.0, 7.0], 2).tolist() == [1.0, 2.0, 4.0, 6.0]
+    assert stats.smooth([1.0, 3.0, 5.0], 0).tolist() == [1.0, 3.0, 5.0]  # a window under 1 is 1
+    assert stats.smooth([1.0, 3.0, 5.0], 5).tolist() == [1.0, 2.0, 3.0]
+    assert stats.smooth([], 3).size == 0
+
+
+@pytest.mark.parametrize("n, window", [(0, 1), (3, 1), (4, 1), (5, 1), (49, 9), (50, 10), (1000, 100), (10_000, 100)])
+def test_effective_window_hand_values(n, window):
+    assert stats.effective_window(n, stats.ConvergenceParams(window=100, min_windows=5)) == window
+
+
+def test_convergence_episode_hand_values():
+    # window 2 (10 episodes / 5): smoothed 0, 0, 0, 0, 5, 10, 10, 10, 10, 10; band 0.1 * 10 = 1
+    returns = [0, 0, 0, 0, 10, 10, 10, 10, 10, 10]
+    c = stats.convergence_episode(list(range(100, 110)), returns, stats.ConvergenceParams(window=2))
+    assert c == {"episode": 105, "final_level": 10.0, "band": 1.0, "window": 2}
+    # settling only inside the last window is no evidence
+    late = stats.convergence_episode(list(range(10)), [0] * 9 + [10], stats.ConvergenceParams(window=2))
+    assert late["episode"] is None and late["final_level"] == 5.0
+    # exactly at the band's edge counts as inside
+    edge = stats.convergence_episode(list(range(10)), [9.0] + [10.0] * 9, stats.ConvergenceParams(window=1, band=1.0))
+    assert edge["episode"] == 0 and edge["band"] == 1.0
+    flat = stats.convergence_episode([3, 4, 5, 6, 7], [2.0] * 5, stats.ConvergenceParams(window=1))
+    assert flat == {"episode": 3, "final_level": 2.0, "band": 0.0, "window": 1}
+    empty = stats.convergence_episode([], [])
+    assert empty["episode"] is None and empty["window"] == 0 and math.isnan(empty["final_level"])
