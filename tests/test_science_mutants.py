@@ -6,12 +6,13 @@ are written out here (numbers, or numpy/math formulas), never computed by the co
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
 import torch
 
-from dynarm.task import guidance, rewards
+from dynarm.task import geometry, guidance, rewards
 from dynarm.tools import stats
 from dynarm.trial_stats import table3, wilson_interval
 
@@ -279,3 +280,155 @@ def test_convergence_episode_hand_values():
     assert flat == {"episode": 3, "final_level": 2.0, "band": 0.0, "window": 1}
     empty = stats.convergence_episode([], [])
     assert empty["episode"] is None and empty["window"] == 0 and math.isnan(empty["final_level"])
+
+
+# ------------------------------------------------------------------------- geometry
+def test_cylinder_sdf_hand_values():
+    centre = _t(0.0, 0.0, 1.0)
+    p = _t(0.5, 0.0, 1.0, 0.0, 0.3, 1.0, 0.0, 0.0, 1.6, 0.5, 0.0, 1.8, 0.05, 0.0, 1.0, 0.0, 0.0, 1.45).reshape(6, 3)
+    # beside it in x and in y, above its cap, off its rim (radial 0.4 and vertical 0.3), inside nearer
+    # the side, inside nearer the cap (radius 0.1, half height 0.5)
+    got = geometry.cylinder_sdf(p, centre, 0.1, 0.5)
+    assert got.tolist() == pytest.approx([0.4, 0.2, 0.1, math.hypot(0.4, 0.3), -0.05, -0.05], abs=1e-12)
+
+
+def test_segment_cylinder_distance_hand_values():
+    # a segment from (0.5, -1, 1) to (0.5, 1, 1) passes the cylinder's axis at 0.5: distance 0.5 - 0.1;
+    # one from (0.3, 0.2, 1) to (0.9, 0.8, 1) is nearest at its first end: |(0.3, 0.2)| - 0.1
+    seg = _t(0.5, -1.0, 1.0, 0.5, 1.0, 1.0, 0.3, 0.2, 1.0, 0.9, 0.8, 1.0).reshape(1, 2, 2, 3)
+    centres = _t(0.0, 0.0, 1.0, 5.0, 0.0, 1.0).reshape(1, 2, 3)
+    got = geometry.segment_cylinder_distance(seg, centres, 0.1, 0.5)
+    assert got.shape == (1, 2, 2)
+    assert got[0, :, 0].tolist() == pytest.approx([0.4, math.hypot(0.3, 0.2) - 0.1], abs=1e-6)
+    assert got[0, 0, 1].item() == pytest.approx(4.4, abs=1e-6)
+    capsules = geometry.arm_obstacle_distance(seg, _t(0.05, 0.02), centres, 0.1, 0.5)
+    assert capsules[0, :, 0].tolist() == pytest.approx([0.35, math.hypot(0.3, 0.2) - 0.12], abs=1e-6)
+
+
+def test_table_slabs_hand_values():
+    table = {"x": [-1.0, 1.0], "y": [-0.5, 0.5], "top_z": 0.0, "thickness": 0.1, "hole_half_width": 0.2}
+    assert geometry.table_slabs(table) == [((0.0, 0.35, -0.05), (1.0, 0.15, 0.05)), ((0.0, -0.35, -0.05), (1.0, 0.15, 0.05)),
+                                           ((-0.6, 0.0, -0.05), (0.4, 0.2, 0.05)), ((0.6, 0.0, -0.05), (0.4, 0.2, 0.05))]
+    assert geometry.table_slabs(dict(table, hole_half_width=0.0)) == [((0.0, 0.0, -0.05), (1.0, 0.5, 0.05))]
+    # an opening as wide as the table in y leaves only the slabs beside it in x
+    assert [c for c, _ in geometry.table_slabs(dict(table, hole_half_width=0.5))] == [(-0.75, 0.0, -0.05),
+                                                                                       (0.75, 0.0, -0.05)]
+
+
+def test_table_clearance_hand_values():
+    table = {"top_z": 0.1, "hole_half_width": 0.2}
+    # capsule 0 lies over the opening (ignored), capsule 1 slopes from z 0.5 down to 0.3 outside it
+    seg = _t(0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.5, 0.0, 0.5, 0.9, 0.0, 0.3).reshape(1, 2, 2, 3)
+    assert geometry.table_clearance(seg, _t(0.05, 0.04), table).tolist() == pytest.approx([0.3 - 0.04 - 0.1])
+    over_hole = _t(0.0, 0.0, 0.0, 0.1, 0.1, 0.0).reshape(1, 1, 2, 3)
+    assert geometry.table_clearance(over_hole, _t(0.05), table).tolist() == [9.0]
+    # a point just outside the opening in x or y only counts
+    edge = _t(0.25, 0.0, 0.3, 0.25, 0.0, 0.3, 0.0, -0.25, 0.2, 0.0, -0.25, 0.2).reshape(1, 2, 2, 3)
+    assert geometry.table_clearance(edge, _t(0.0, 0.0), table).tolist() == pytest.approx([0.1])
+
+
+# ------------------------------------------------------------------------- the step kernels (eager)
+def _kernel_cfg(**overrides):
+    from dynarm.config import load_task_config
+
+    # IK constants unlike each other, so that one passed for another shows
+    base = {"ik": {"gain": 2.0, "v_max": 0.3, "damping": 0.1, "w_max": 0.5}, "a_max": 0.8, "dt": 0.04}
+    return load_task_config("DynArmEnv2", {**base, **overrides})
+
+
+def _kernel_inputs(n=3):
+    from dynarm import arm
+
+    g = torch.Generator().manual_seed(5)
+    q = arm.Q_MIN.float() + (arm.Q_MAX - arm.Q_MIN).float() * (0.3 + 0.4 * torch.rand(n, 6, generator=g))
+    frames = arm.forward_kinematics(q)
+    target = arm.ee_position(frames) + 0.3 * (torch.rand(n, 3, generator=g) - 0.5)
+    action = 2 * torch.rand(n, 6, generator=g) - 1
+    obstacle_pos = torch.tensor([[0.5, 0.2, 0.3], [0.4, -0.3, 0.3]]).expand(n, 2, 3).clone()
+    obstacle_vel = torch.tensor([[0.0, 0.1, 0.0], [0.1, 0.0, 0.0]]).expand(n, 2, 3).clone()
+    r_hold = torch.eye(3).expand(n, 3, 3).clone()  # an orientation to hold unlike the tip's
+    return q, frames, target, action, torch.full((n,), 0.4), r_hold, obstacle_pos, obstacle_vel
+
+
+@pytest.mark.parametrize("overrides", [{}, {"ik_orientation": "hold"}, {"guidance": False},
+                                       {"guide": "field"}, {"guide": "residual", "guidance": False}])
+def test_plan_is_the_ik_and_the_guided_step_of_the_config(overrides):
+    from dynarm import arm
+    from dynarm.task import field, kernels
+
+    cfg = _kernel_cfg(**overrides)
+    q, frames, target, action, rate, r_hold, pos, vel = _kernel_inputs()
+    q_min, q_max = arm.Q_MIN.float(), arm.Q_MAX.float()
+    d_tar, qdot_inv, q_next, qdot = kernels.plan(frames, q, action, target, rate, r_hold, q_min, q_max, pos, vel, cfg=cfg)
+    assert torch.allclose(d_tar, (arm.ee_position(frames) - target).norm(dim=-1))
+    hold = r_hold if cfg["ik_orientation"] == "hold" else None
+    expect_inv = arm.dls_velocity(frames, target, gain=2.0, v_max=0.3, damping=0.1, qdot_max=0.8,
+                                  orientation_target=hold, w_max=0.5)
+    assert torch.allclose(qdot_inv, expect_inv)
+    fv = field.field_velocity(frames, target, pos, cfg, field.FieldParams(), vel)
+    r, g, a = rate[:, None], torch.clamp(d_tar / 0.1, max=1.0)[:, None], action * 0.8
+    if not cfg["guidance"] and cfg["guide"] != "residual":
+        expect = a
+    elif cfg["guide"] == "ik":
+        expect = (qdot_inv * (1 - r) + a * r) * g
+    elif cfg["guide"] == "field":
+        expect = fv * (1 - r) + a * r * g
+    else:
+        expect = field.bound(fv + a * g, 0.8)
+    expect_q = torch.clamp(q + expect * 0.04, q_min, q_max)
+    assert torch.allclose(q_next, expect_q, atol=1e-6)
+    assert torch.allclose(qdot, (expect_q - q) / 0.04, atol=1e-4)
+
+
+def test_measure_and_reward_of_the_kernels():
+    from dynarm import arm
+    from dynarm.task import kernels
+
+    cfg = _kernel_cfg()
+    q, _, target, _, _, _, pos, _ = _kernel_inputs()
+    k = kernels.StepKernels(cfg, rewards.reward_table(cfg), compile=False)
+    assert k.compiled is False
+    frames, ee, d_tar, d_obs = k.measure(q, target, pos)
+    assert torch.allclose(frames, arm.forward_kinematics(q)) and torch.allclose(ee, arm.ee_position(frames))
+    assert torch.allclose(d_tar, (ee - target).norm(dim=-1))
+    assert torch.allclose(d_obs, geometry.d_obs(frames, pos, cfg))
+    success, collision = torch.tensor([True, False, False]), torch.tensor([False, True, False])
+    qdot = torch.full((3, 6), 0.5)
+    out = k.reward(d_tar + 0.01, d_tar, d_obs, success, collision, qdot)
+    b = (torch.tanh(5.0 * (d_obs - 0.2)) + 1) / 2
+    r_t = 0.01 * torch.where(d_tar > 0.1, 1.0, 0.1 / d_tar) - 1 / (1 + d_obs) ** 2 + torch.tensor([30.0, -15.0, 0.0])
+    assert torch.allclose(out["R_t"], r_t, atol=1e-6)
+    assert torch.allclose(out["reward"], b * r_t + (1 - b) * -6 * math.tanh(0.25), atol=1e-6)
+
+
+def test_compiled_kernels_fall_back_to_eager_once_with_a_warning():
+    from dynarm.task import kernels
+
+    cfg = _kernel_cfg()
+    k = kernels.StepKernels(cfg, rewards.reward_table(cfg), compile=True)
+    assert k.compiled is True and isinstance(k.reward, kernels._Compiled)
+    values = (_t(0.3), _t(0.2), _t(0.1), torch.tensor([False]), torch.tensor([False]), torch.zeros(1, 6))
+    expect = k.reward.eager(*values)
+
+    def broken(*args, **kwargs):
+        raise OSError("no compiler\nsecond line")
+
+    k.reward.fn = broken
+    with pytest.warns(RuntimeWarning, match=r"^torch.compile failed \(OSError: no compiler\); the env's step math runs eagerly$"):
+        out = k.reward(*values)
+    assert k.compiled is False and out.keys() == expect.keys()
+    assert all(torch.equal(out[key], expect[key]) for key in out)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        k._fall_back(OSError("again"))  # once eager, no second warning
+    assert k.compiled is False and not caught
+
+    def wrong(*args, **kwargs):
+        raise ValueError("a bug, not a compiler")
+
+    k2 = kernels.StepKernels(cfg, rewards.reward_table(cfg), compile=True)
+    k2.measure.fn = wrong
+    with pytest.raises(ValueError, match="a bug"):
+        k2.measure(torch.zeros(1, 6), torch.zeros(1, 3), torch.zeros(1, 2, 3))
+    assert k2.compiled is True
+    assert kernels._is_compile_error(OSError()) and not kernels._is_compile_error(ValueError())
