@@ -112,7 +112,9 @@ def mutants(session: nox.Session) -> None:
     shutil.copytree("tools", scratch / "dynarm" / "tools", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree("tasks", scratch / "dynarm" / "task_configs")
     shutil.copytree("tests", scratch / "tests", ignore=shutil.ignore_patterns("__pycache__"))
-    settings = {"source_paths": ["dynarm"], "only_mutate": list(MUTATED), "process_isolation": "forkserver",
+    shutil.copytree("results", scratch / "results")  # committed runs some of the tests read
+    settings = {"source_paths": ["dynarm"], "only_mutate": list(MUTATED), "also_copy": ["results"],
+                "process_isolation": "forkserver",
                 "pytest_add_cli_args": ["-p", "no:cacheprovider", "-k", f"not ({' or '.join(MUTANT_SLOW_TESTS)})"],
                 "pytest_add_cli_args_test_selection": list(MUTANT_TESTS)}
     (scratch / "pyproject.toml").write_text(Path("pyproject.toml").read_text() + "\n[tool.mutmut]\n"
