@@ -432,3 +432,28 @@ def test_compiled_kernels_fall_back_to_eager_once_with_a_warning():
         k2.measure(torch.zeros(1, 6), torch.zeros(1, 3), torch.zeros(1, 2, 3))
     assert k2.compiled is True
     assert kernels._is_compile_error(OSError()) and not kernels._is_compile_error(ValueError())
+
+
+# ------------------------------------------------------------------------- the suite's scenarios
+# Scenarios 0-5 of each set for DynArmEnv2, recorded once from the generator: per array, the sum over
+# each scenario of value x (its 1-based position in the flattened array). A change to the generator
+# changes the scenes that every recorded suite result was measured on, so it must show here.
+SCENARIO_SUMS = {
+    'paper': {'q0': [0.9713601384, 0.9350828179, 0.8808940519, 0.8307367535, 1.2197268066, 0.9030246491], 'target': [0.2496516414, 0.3457041471, 0.3633247693, 0.3848090889, 0.2870715856, 0.2268800258], 'obstacle_pos': [5.6757912743, 5.3459442343, 5.683906106, 5.4870182195, 5.6692967656, 5.7927312884], 'obstacle_vel': [0.5502981741, 0.4341992455, 0.5879564058, -0.2072502068, -0.0767617065, -0.8240529405]},
+    'crossing': {'q0': [0.6459831918, 0.6427820885, 1.3331340024, 0.4684119797, 1.3097525613, 0.6452938968], 'target': [0.2225784427, 0.3741815024, 0.2502246919, 0.3080472908, 0.3429310665, 0.3195606938], 'obstacle_pos': [1.1325946713, 3.067718676, -0.5091845333, 0.2753132667, 1.1946972986, 3.3999938304], 'obstacle_vel': [0.4294076713, -0.3983976499, 0.7095617345, 0.8264557608, 0.5631930898, -0.5802445307]},
+    'fast': {'q0': [0.4767197534, 0.8781223008, 0.5568862519, 0.9552217086, 1.3220880216, 0.5983128187], 'target': [0.3752563496, 0.2326619289, 0.22128989, 0.2581203498, 0.2964741951, 0.1830755426], 'obstacle_pos': [4.7332703092, -1.5308915471, -0.8402994288, 0.0763900727, -0.0892672761, 3.022585368], 'obstacle_vel': [-2.4265726938, 1.1432477088, 2.5194369972, 0.7975824295, 3.3296046529, -1.3314347254]},
+    'scattered': {'q0': [0.6657627462, 1.1008704164, 0.77636127, 0.8791736128, 0.5835028797, 0.902018567], 'target': [0.2169697126, 0.3999973748, 0.3270387245, 0.3132159938, 0.3947882197, 0.3015656175], 'obstacle_pos': [1.4718206516, 4.1831477089, 0.6798074017, 1.7810987255, 1.3194827555, 2.1136095772], 'obstacle_vel': [0.0346504837, -0.2248917744, -0.1680503949, -0.0583063465, 0.0325053366, 0.0932040133]},
+    'wide': {'q0': [-0.0649084735, 1.6977155909, -1.7689826501, -0.1036585293, -0.4207735367, -0.2697964901], 'target': [1.0022925343, 1.3563259685, 1.7455717097, 1.477894889, 1.7580333349, 0.0339086871], 'obstacle_pos': [4.2097307459, 6.3723952871, 5.4798934306, 4.818451748, 4.7167160498, 2.3788538699], 'obstacle_vel': [-0.7569103075, -0.7266092255, -0.9196362885, -0.7077715981, -0.3058613601, 0.3531601465]},
+}
+
+
+@pytest.mark.parametrize("name", list(SCENARIO_SUMS))
+def test_suite_scenarios_are_the_recorded_ones(name):
+    from dynarm.config import load_task_config
+    from dynarm.task.suite import get_set
+
+    s = get_set(name, load_task_config("DynArmEnv2"))(range(6))
+    for key, sums in SCENARIO_SUMS[name].items():
+        x = s[key].numpy().reshape(6, -1)
+        assert s[key].dtype == torch.float64
+        assert (x * np.arange(1, x.shape[1] + 1)).sum(1).tolist() == pytest.approx(sums, abs=1e-8), key
