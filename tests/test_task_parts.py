@@ -123,6 +123,15 @@ def test_guided_execution_matches_the_formula_per_env(guided):
     assert bool(((q_next >= q_min) & (q_next <= q_max)).all())
 
 
+def test_the_default_guide_is_ik_and_an_unknown_one_is_refused():
+    q, a, qdot_inv, d_tar, rate = _execution_inputs(2)
+    kw = dict(guidance=True, a_max=1.0, delta=0.1, dt=0.05, q_min=arm.Q_MIN.float(), q_max=arm.Q_MAX.float())
+    assert torch.equal(guidance.next_q(q, a, qdot_inv, d_tar, rate, **kw),
+                       guidance.next_q(q, a, qdot_inv, d_tar, rate, guide="ik", **kw))
+    with pytest.raises(ValueError, match="unknown guide 'IK'"):
+        guidance.next_q(q, a, qdot_inv, d_tar, rate, guide="IK", **kw)
+
+
 def test_guided_execution_clips_at_the_joint_limits():
     _, _, qdot_inv, d_tar, rate = _execution_inputs(1)
     q = arm.Q_MAX.float().expand(N, 6).clone()

@@ -41,6 +41,8 @@ def next_q(q: torch.Tensor, action: torch.Tensor, qdot_inv: torch.Tensor, d_tar:
         r = rate[:, None]
         if guide == "field":
             qdot = qdot_field * (1 - r) + qdot * r * g[:, None]
-        else:  # the paper's; kept as written so that runs before the other guides replay bit for bit
+        elif guide == "ik":  # the paper's; kept as written so that runs before the other guides replay bit for bit
             qdot = (qdot_inv * (1 - r) + qdot * r) * g[:, None]
+        else:  # the config allows only GUIDES; a misspelt guide must not pass for IK
+            raise ValueError(f"unknown guide {guide!r}; one of {', '.join(GUIDES)}")
     return torch.clamp(q + qdot * dt, q_min, q_max)
