@@ -4,12 +4,14 @@ own evaluation of the same controllers on the same scenes (results/suite/baselin
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,3 +58,22 @@ def test_bench_bad_arguments_are_one_line_and_exit_2(args):
     p = bench(*args)
     assert p.returncode == 2
     assert len(p.stderr.strip().splitlines()) == 1 and p.stderr.startswith("error:"), p.stderr
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="on a GPU machine the script runs its checks")
+def test_the_gpu_check_refuses_a_machine_without_cuda_in_one_line():
+    script = Path(__file__).resolve().parents[1] / "tools" / "gpu_check.sh"
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    p = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=120, env=env)
+    assert p.returncode == 2 and p.stdout == ""
+    assert p.stderr.strip().count("\n") == 0 and p.stderr.startswith("error: no CUDA device")
+
+
+def test_the_gpu_checks_training_command_composes():
+    """The script's training run is a valid config (Hydra's --cfg job: nothing runs)."""
+    text = (Path(__file__).resolve().parents[1] / "tools" / "gpu_check.sh").read_text()
+    args = re.search(r"python -m dynarm\.train (.*?)out_dir=", text, re.S).group(1).replace("\\\n", " ").split()
+    p = subprocess.run([sys.executable, "-m", "dynarm.train", *args, "out_dir=/tmp/unused", "--cfg", "job"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "num_envs: 256" in p.stdout and "sim_backend: physx_cuda" in p.stdout
