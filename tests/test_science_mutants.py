@@ -245,6 +245,18 @@ def test_probability_of_improvement_hand_values():
     assert default[0] == point and default[1] <= default[2]
 
 
+def test_probability_of_improvement_defaults_are_2000_resamples_of_seed_0_at_95_percent():
+    x, y = [[3.0, 1.0, 2.5], [5.0, 0.5]], [[1.0, 2.0], [4.0, 0.0, 1.0]]
+    rng = np.random.default_rng(0)
+    per_task = []
+    for a, b in zip(x, y):
+        a, b = np.asarray(a), np.asarray(b)
+        ra, rb = a[rng.integers(0, len(a), size=(2000, len(a)))], b[rng.integers(0, len(b), size=(2000, len(b)))]
+        per_task.append(((ra[:, :, None] > rb[:, None, :]) + 0.5 * (ra[:, :, None] == rb[:, None, :])).mean(axis=(1, 2)))
+    want = tuple(np.percentile(np.mean(per_task, axis=0), [2.5, 97.5]))
+    assert stats.probability_of_improvement(x, y)[1:] == pytest.approx(want, rel=1e-12)
+
+
 def test_probability_of_improvement_undefined_cases():
     nan3 = [stats.probability_of_improvement([[1.0]], [[2.0], [3.0]]),
             stats.probability_of_improvement([], []), stats.probability_of_improvement([[1.0], []], [[0.0], [1.0]])]
