@@ -246,7 +246,10 @@ def test_probability_of_improvement_hand_values():
 
 
 def test_probability_of_improvement_defaults_are_2000_resamples_of_seed_0_at_95_percent():
-    x, y = [[3.0, 1.0, 2.5], [5.0, 0.5]], [[1.0, 2.0], [4.0, 0.0, 1.0]]
+    # enough distinct runs that 2,001 resamples or another level would move the percentiles
+    x = [[0.805, 0.808, 0.515, 0.286, 0.054, 0.383, 0.408], [0.045, 0.049, 0.999, 0.652, 0.235, 0.435]]
+    y = [[0.974, 0.898, 0.844, 0.392, 0.493, 0.677], [0.061, 0.556, 0.271, 0.88, 0.064, 0.679, 0.87]]
+    assert stats.probability_of_improvement(x, y, reps=2001)[1:] != stats.probability_of_improvement(x, y)[1:]
     rng = np.random.default_rng(0)
     per_task = []
     for a, b in zip(x, y):
