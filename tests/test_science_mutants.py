@@ -297,6 +297,10 @@ def test_convergence_episode_hand_values():
     assert flat == {"episode": 3, "final_level": 2.0, "band": 0.0, "window": 1}
     empty = stats.convergence_episode([], [])
     assert empty["episode"] is None and empty["window"] == 0 and math.isnan(empty["final_level"])
+    assert set(empty) == set(c) and math.isnan(empty["band"])
+    # the same curve at a hundredth of the scale: the band scales with it (no absolute slack)
+    small = stats.convergence_episode(list(range(100, 110)), [v / 100 for v in returns], stats.ConvergenceParams(window=2))
+    assert small["episode"] == 105 and small["band"] == pytest.approx(0.01)
 
 
 # ------------------------------------------------------------------------- geometry
