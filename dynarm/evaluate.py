@@ -94,8 +94,8 @@ def _evaluate_run(run_dir: Path, *, trials: int | None, rate: float | None, forc
     results.update(run=run_dir.name, trials=trials, rate=rate, eval_task=task["name"],
                    scenario_seed=task["eval"]["scenario_seed"])
     out.mkdir(exist_ok=True)
-    (out / "results.json").write_text(json.dumps(results, indent=2))
-    (out / "results.md").write_text(results_markdown(results))
+    rundir.write_text(out / "results.json", json.dumps(results, indent=2))
+    rundir.write_text(out / "results.md", results_markdown(results))
     print(results_markdown(results))
     return results
 
@@ -235,13 +235,13 @@ def evaluate_sets(run_dir: Path, c: dict, sets: list[str], *, trials: int | None
         recorder.close()
         r = {"run": run_dir.name, "set": scenario_set.describe(), "trials": trials, "rate": rate, **table3(summaries),
              "per_trial": per_trial(summaries)}
-        (out / f"{scenario_set.name}.json").write_text(suite_json(r))
+        rundir.write_text(out / f"{scenario_set.name}.json", suite_json(r))
         results[scenario_set.name] = r
     env.close()
     everything = {p.stem: json.loads(p.read_text()) for p in sorted(out.glob("*.json"))}
     base = load_baselines(baselines_dir) if baselines_dir is not None else {}
     table = suite_markdown(run_dir.name, everything, base)
-    (out / "summary.md").write_text(table)
+    rundir.write_text(out / "summary.md", table)
     print(table)
     return results
 
@@ -284,7 +284,7 @@ def evaluate_baselines(sets: list[str], out: Path, *, trials: int | None = None,
                                 desc=f"{name} on {scenario_set.name}")
             r["controllers"][name] = {**table3(summaries), "per_trial": per_trial(summaries)}
             print(f"{scenario_set.name:<10} {name:<16} success {r['controllers'][name]['success_pct']:6.1f} %", flush=True)
-        (out / f"{scenario_set.name}.json").write_text(suite_json(r))
+        rundir.write_text(out / f"{scenario_set.name}.json", suite_json(r))
         results[scenario_set.name] = r
     env.close()
     return results

@@ -172,7 +172,7 @@ def load_config(run_dir: Path) -> dict:
 
 
 def write_config(run_dir: Path, c: dict) -> None:
-    _atomic(Path(run_dir) / "config.yaml", lambda tmp: tmp.write_text(yaml.safe_dump(c, sort_keys=False)))
+    write_text(Path(run_dir) / "config.yaml", yaml.safe_dump(c, sort_keys=False))
 
 
 # ---------------------------------------------------------------------------- checkpoints and the agent
@@ -192,6 +192,12 @@ def _atomic(path: Path, write) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_text(path: Path, text: str) -> None:
+    """``path.write_text(text)``, atomically (:func:`_atomic`): results a reader may be opening,
+    or a write the machine refuses, never leave a half-written file."""
+    _atomic(Path(path), lambda tmp: tmp.write_text(text))
 
 
 def _torch_save(obj, path: Path) -> None:

@@ -331,3 +331,28 @@ def test_an_interruption_says_where_and_ends_with_its_status(capsys):
 
     assert cli.run(full, []) == cli.FAILED
     assert capsys.readouterr().err.strip() == "error: /x/latest.pt: No space left on device"
+
+
+def test_a_refused_results_write_leaves_the_previous_file_whole(tmp_path, monkeypatch):
+    """Evaluation results and configs are written atomically: a full disk mid-write keeps the old file."""
+    import errno
+    import pathlib
+
+    from dynarm import rundir
+
+    path = tmp_path / "results.json"
+    path.write_text("old results")
+    real = pathlib.Path.write_text
+
+    def half_then_full(self, text, *args, **kwargs):
+        real(self, text[: len(text) // 2])
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(pathlib.Path, "write_text", half_then_full)
+    with pytest.raises(OSError) as e:
+        rundir.write_text(path, "new results, longer than the old")
+    monkeypatch.undo()
+    assert e.value.errno == errno.ENOSPC and e.value.filename == str(path)
+    assert path.read_text() == "old results" and sorted(p.name for p in tmp_path.iterdir()) == ["results.json"]
+    rundir.write_text(path, "new")
+    assert path.read_text() == "new"
