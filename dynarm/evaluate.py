@@ -230,9 +230,19 @@ def evaluate_sets(run_dir: Path, c: dict, sets: list[str], *, trials: int | None
             recorder = RunRecorder(mcap, "eval", {**c, "eval_task_config": task, "scenario_set": scenario_set.describe()})
         else:
             recorder = NullRecorder()
-        summaries = rollout(env, _policy(agent, device), range(trials), recorder, progress=progress,
-                            desc=f"{run_dir.name} on {scenario_set.name}")
-        recorder.close()
+        try:
+            summaries = rollout(env, _policy(agent, device), range(trials), recorder, progress=progress,
+                                desc=f"{run_dir.name} on {scenario_set.name}")
+        except KeyboardInterrupt as e:  # (and SIGTERM) the set's file closed whole, the sets before it kept
+            env.close()
+            at = getattr(recorder, "episodes_written", None)
+            where = (f"interrupted at trial {at} of {trials} of suite set {scenario_set.name}" if at is not None
+                     else f"interrupted in suite set {scenario_set.name}")
+            kept = ", ".join(results) or "none"
+            raise cli.Interrupted(where,
+                                  f"sets written: {kept}; evaluate the rest again with --set", cli.interrupt_status(e)) from None
+        finally:
+            recorder.close()
         r = {"run": run_dir.name, "set": scenario_set.describe(), "trials": trials, "rate": rate, **table3(summaries),
              "per_trial": per_trial(summaries)}
         rundir.write_text(out / f"{scenario_set.name}.json", suite_json(r))

@@ -227,3 +227,22 @@ def test_analyze_of_nothing_readable_in_the_checkout_writes_nothing(tmp_path, mo
     lines = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and lines[0].startswith("error: no readable run"), lines
     assert not (tmp_path / "X").exists()
+
+
+def test_a_suite_run_interrupted_says_which_set_and_keeps_the_sets_before(tmp_path, monkeypatch, capsys):
+    run = exported_copy(tmp_path)
+    real, calls = evaluate.rollout, []
+
+    def second_set_interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(evaluate, "rollout", second_set_interrupted)
+    status = evaluate.main([str(run), "--set", "paper", "--set", "crossing", "--trials", TRIALS, "--no-progress",
+                            "--baselines-dir", str(tmp_path / "none")])
+    err = capsys.readouterr().err.strip()
+    assert status == 130 and err.count("\n") == 0, err
+    assert err == "error: interrupted in suite set crossing; sets written: paper; evaluate the rest again with --set"
+    assert (run / "suite" / "paper.json").is_file() and not (run / "suite" / "crossing.json").exists()
