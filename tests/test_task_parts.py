@@ -128,7 +128,7 @@ def test_the_default_guide_is_ik_and_an_unknown_one_is_refused():
     kw = dict(guidance=True, a_max=1.0, delta=0.1, dt=0.05, q_min=arm.Q_MIN.float(), q_max=arm.Q_MAX.float())
     assert torch.equal(guidance.next_q(q, a, qdot_inv, d_tar, rate, **kw),
                        guidance.next_q(q, a, qdot_inv, d_tar, rate, guide="ik", **kw))
-    with pytest.raises(ValueError, match="unknown guide 'IK'"):
+    with pytest.raises(ValueError, match="^unknown guide 'IK'; one of ik, field, residual$"):
         guidance.next_q(q, a, qdot_inv, d_tar, rate, guide="IK", **kw)
 
 
@@ -198,8 +198,9 @@ def test_the_detour_term_by_hand():
     # 0.04 m sideways: path 0.04, progress 0.3 - sqrt(0.3^2 + 0.04^2) = -0.002656...
     assert float(rewards.r_detour(prev, sideways, d(prev), d(sideways))) == pytest.approx(-(0.04 + (0.30265492 - 0.3)), abs=1e-6)
     assert "R_detour" not in [t.name for t in rewards.reward_table(CFG)]  # the paper's reward pays no detour
-    paid = rewards.reward_table(dict(CFG, reward=dict(CFG["reward"], detour=3.0)))
-    assert [(t.name, t.weight, t.blend) for t in paid if t.name == "R_detour"] == [("R_detour", 3.0, "outside")]
+    for w in (0.5, 3.0):  # any weight above 0 is paid, at that weight
+        paid = rewards.reward_table(dict(CFG, reward=dict(CFG["reward"], detour=w)))
+        assert [(t.name, t.weight, t.blend) for t in paid if t.name == "R_detour"] == [("R_detour", w, "outside")]
 
 
 def test_the_declared_parameters_reach_each_term():
