@@ -228,6 +228,17 @@ def test_bootstrap_level_is_the_confidence():
     assert stats.stratified_bootstrap_ci(x)[1:] == pytest.approx(tuple(np.percentile(reps, [2.5, 97.5])), rel=1e-12)
 
 
+def test_bootstrap_defaults_are_2000_resamples_of_seed_0_and_two_runs_have_an_interval():
+    x = np.array([0.805, 0.808, 0.515, 0.286, 0.054, 0.383, 0.408, 0.045, 0.049, 0.999, 0.652])
+    idx = np.random.default_rng(0).integers(0, len(x), size=(2000, len(x)))
+    want = tuple(np.percentile(x[idx].mean(axis=1), [2.5, 97.5]))
+    assert stats.stratified_bootstrap_ci(x)[1:] == pytest.approx(want, rel=1e-12)
+    assert stats.stratified_bootstrap_ci(x, reps=2001)[1:] != stats.stratified_bootstrap_ci(x)[1:]
+    assert stats.stratified_bootstrap_ci(x, rng=np.random.default_rng(1))[1:] != stats.stratified_bootstrap_ci(x)[1:]
+    point, lo, hi = stats.stratified_bootstrap_ci([0.2, 0.8])  # two runs: resampled, an interval
+    assert point == 0.5 and lo == pytest.approx(0.2) and hi == pytest.approx(0.8)
+
+
 def test_probability_of_improvement_hand_values():
     # task 1: pairs (3>1, 3>2, 1=1, 1<2): (2 + 0.5) / 4; task 2: all greater, 1
     x, y = [[3.0, 1.0], [5.0]], [[1.0, 2.0], [4.0, 0.0]]
