@@ -279,6 +279,8 @@ def test_probability_of_improvement_undefined_cases():
     assert point == 1.0 and math.isnan(lo) and math.isnan(hi)
     point, lo, hi = stats.probability_of_improvement([[1.0]], [[0.0, 2.0]], reps=50)  # Y has two runs
     assert point == 0.5 and not math.isnan(lo) and lo <= hi
+    point, lo, hi = stats.probability_of_improvement([[0.0, 2.0]], [[1.0]], reps=50)  # X has two runs
+    assert point == 0.5 and not math.isnan(lo) and lo <= hi
 
 
 def test_smooth_hand_values():
