@@ -41,6 +41,7 @@ _LABELS: tuple[tuple[str, Callable[[object], str]], ...] = (
     ("task.observation", lambda v: f"{v} obs"),  # "extended obs"
     ("task.done_outside_blend", lambda v: "R_done unblended"),  # R_done added after the beta blend
     ("task.reward.avoid", lambda v: f"{v} R_avoid"),  # "bounded R_avoid": 0 beyond d_b
+    ("task.reward.detour", lambda v: f"R_detour ×{v:g}"),  # "R_detour ×5": the path term paid at weight 5
     ("algo.critic_layer_norm", lambda v: "critic LN"),
     # DDPG's clipped double Q, its default (SAC has no such key: never named)
     ("algo.twin_critics", lambda v: "twin critics" if v else "no twin critics"),
@@ -66,7 +67,7 @@ NOT_SETTING = (
 )
 # Named by the label instead (eval.task_config.observation mirrors task.observation).
 LABELLED = ("reading", "episodes", *(k for k, _, _ in SETTING_OPTIONS), "eval.task_config.observation",
-            "eval.task_config.guide")
+            "eval.task_config.guide", "eval.task_config.reward.detour")
 
 
 def _filled(c: dict) -> dict:
