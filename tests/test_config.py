@@ -74,9 +74,12 @@ def test_there_are_committed_runs_of_every_age():
 @pytest.mark.parametrize("path", COMMITTED, ids=lambda p: str(p.parent.relative_to(RUNS)))
 def test_a_committed_run_reads_as_before_and_checks_whole(path):
     raw = yaml.safe_load(path.read_text())
-    assert "config_version" not in raw  # written before config versions: version 0
-    # version 1 is the reading of the tables; a later version's steps go on from there
-    assert as_json(migrate(raw)) == as_json(migrate({**old_reading(raw), "config_version": 1}))
+    if "config_version" in raw:  # written by a dynarm that records its layout: the later steps go on from it
+        assert 1 <= raw["config_version"] <= config.CONFIG_VERSION
+        if raw["config_version"] == config.CONFIG_VERSION:
+            assert migrate(raw) == raw
+    else:  # written before config versions: version 0, and version 1 is the reading of the tables
+        assert as_json(migrate(raw)) == as_json(migrate({**old_reading(raw), "config_version": 1}))
     assert migrate(raw)["config_version"] == config.CONFIG_VERSION
     assert migrate(migrate(raw)) == migrate(raw)  # a migrated config is today's: nothing more to do
     assert raw == yaml.safe_load(path.read_text())  # the config read is left as it was
