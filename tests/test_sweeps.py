@@ -39,14 +39,17 @@ def finished_runs(out: Path) -> list[str]:
 
 
 def test_joblib_launcher_runs_the_jobs_in_parallel_processes(tmp_path):
-    sweep(tmp_path, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+    # each job records its pid and waits for the other to start (tests/sweep_callbacks.py): jobs run
+    # one after another in one process would time out there, whatever the machine's speed
+    started = tmp_path / "started"
+    env = dict(ENV, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(__file__).parent), ENV.get("PYTHONPATH")])))
+    sweep(tmp_path, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+          "+hydra.callbacks.together._target_=sweep_callbacks.StartTogether",
+          f"+hydra.callbacks.together.directory={started}", "+hydra.callbacks.together.jobs=2",
+          "+hydra.callbacks.together.timeout=300", env=env)
     assert finished_runs(tmp_path) == [f"DynArmEnv1-sac-improved-s{s}-{REST}" for s in (0, 1)]
-    # in parallel: each run's span (config.yaml written at its start, final_agent.pt at its end)
-    # overlaps the other's, which one process running them in turn cannot do
-    spans = [((d / "config.yaml").stat().st_mtime, (d / "checkpoints" / "final_agent.pt").stat().st_mtime)
-             for d in sorted(d for d in (tmp_path / "runs").iterdir() if d.name != "sweeps")]
-    (a0, a1), (b0, b1) = spans
-    assert a0 < b1 and b0 < a1, spans
+    pids = {int(f.stem) for f in started.glob("*.pid")}
+    assert len(pids) == 2 and os.getpid() not in pids, pids
 
 
 def _free_port() -> int:
