@@ -49,11 +49,7 @@ def head_to_head(r: dict, baseline_set: dict, base: str) -> dict:
 def compare_trials(policy: dict, baseline: dict) -> dict:
     """:func:`head_to_head` of two ``per_trial`` objects of the same scenes."""
     a, b = policy["outcome"], baseline["outcome"]
-    if len(a) != len(b):
-        raise ValueError(f"{len(a)} trials against {len(b)}: not the same scenes")
-    both = [i for i, (x, y) in enumerate(zip(a, b)) if x == y == "s"]
-    only_p = [i for i, (x, y) in enumerate(zip(a, b)) if x == "s" != y]
-    only_b = [i for i, (x, y) in enumerate(zip(a, b)) if y == "s" != x]
+    both, only_p, only_b = split_scenes(a, b)
 
     def median_diff(key):
         return statistics.median(policy[key][i] - baseline[key][i] for i in both) if both else None
@@ -62,6 +58,17 @@ def compare_trials(policy: dict, baseline: dict) -> dict:
             "neither": len(a) - len(both) - len(only_p) - len(only_b),
             "only_policy_t": sum(b[i] == "t" for i in only_p), "only_baseline_t": sum(a[i] == "t" for i in only_b),
             "d_steps": median_diff("steps"), "d_path": median_diff("path_length")}
+
+
+def split_scenes(policy_outcome: str, baseline_outcome: str) -> tuple[list[int], list[int], list[int]]:
+    """The scene indices both succeed in, only the policy, only the baseline, from two
+    ``per_trial`` outcome strings of the same scenes."""
+    a, b = policy_outcome, baseline_outcome
+    if len(a) != len(b):
+        raise ValueError(f"{len(a)} trials against {len(b)}: not the same scenes")
+    return ([i for i, (x, y) in enumerate(zip(a, b)) if x == y == "s"],
+            [i for i, (x, y) in enumerate(zip(a, b)) if x == "s" != y],
+            [i for i, (x, y) in enumerate(zip(a, b)) if y == "s" != x])
 
 
 def _diff_words(d: float | None, unit: str, less: str, more: str, digits: int) -> str:

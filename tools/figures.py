@@ -296,11 +296,18 @@ def path_figures(eval_steps: pl.DataFrame, eval_episodes: pl.DataFrame, out: Pat
 
 
 def _draw_paths(ax, p: pl.DataFrame, radius: float) -> None:
-    q0 = np.array(p["q"].to_numpy()[:1])  # a writable copy for torch
-    start = ee_position(forward_kinematics(torch.as_tensor(q0, dtype=torch.float64))).numpy()[0]
-    ee = np.vstack([start, p["ee_pos"].to_numpy()])
-    obs = p["obstacle_pos"].to_numpy()  # (T, 2, 3)
-    target = p["target_pos"].to_numpy()[-1]
+    draw_paths(ax, np.array(p["q"].to_numpy()[0]), p["ee_pos"].to_numpy(), p["obstacle_pos"].to_numpy(),
+               p["target_pos"].to_numpy()[-1], radius)
+
+
+def draw_paths(ax, q0: np.ndarray, ee_pos: np.ndarray, obstacle_pos: np.ndarray, target: np.ndarray,
+               radius: float) -> None:
+    """One episode's Figure 9 panel in the x–y plane: the end effector's path from the start
+    configuration ``q0`` (6,) through every step's ``ee_pos`` (T, 3), the two cylinders' centres
+    ``obstacle_pos`` (T, 2, 3) with their outlines at the start and the end, the ``target`` (3,)."""
+    start = ee_position(forward_kinematics(torch.as_tensor(np.array([q0]), dtype=torch.float64))).numpy()[0]
+    ee = np.vstack([start, ee_pos])
+    obs = obstacle_pos
     for o, color, name in [(0, "tab:red", "obstacle 1 centre"), (1, "hotpink", "obstacle 2 centre")]:
         # dashed circle: the obstacle's outline at the start, solid: at the end
         ax.plot(obs[:, o, 0], obs[:, o, 1], color=color, lw=1.5, label=name)
