@@ -39,8 +39,8 @@ import torch
 
 from dynarm.config import DDPGConfig
 
-from .base import Agent, adam, frozen_copy, polyak, step
-from .nets import EnsembleMLP
+from .base import Agent, adam, frozen_copy, polyak
+from .nets import EnsembleMLP, Stack
 
 
 class DDPG(Agent):
@@ -64,32 +64,44 @@ class DDPG(Agent):
             action = (action + self.cfg.exploration_noise * noise).clamp(-1.0, 1.0)
         return action
 
-    def update(self, batch: dict[str, torch.Tensor]) -> None:
-        """One critic step (and, every policy_frequency-th call, one actor step and a target
-        update). Metrics accumulate (see ``metrics``)."""
-        critic_loss, q = self.critic_loss(batch)
-        step(self.q_opt, critic_loss)
-        self.record_metrics(critic_loss=critic_loss, q_mean=q.mean())
-        if self.num_updates % self.cfg.policy_frequency == 0:  # targets right after (CleanRL / TD3 order)
-            actor_loss = self.actor_loss(batch["obs"])
-            step(self.actor_opt, actor_loss)
-            self.record_metrics(actor_loss=actor_loss)
-            polyak(self.actor_target, self.actor, self.cfg.tau)
-            polyak(self.q_target, self.q, self.cfg.tau)
-        self.num_updates += 1
+    @staticmethod
+    def update_group(group, agents: list[DDPG], batches: list[dict[str, torch.Tensor]]) -> None:
+        """One critic step of each agent (and, every policy_frequency-th update, one actor step
+        and a target update). Metrics accumulate (see ``metrics``)."""
+        a0 = agents[0]
+        batch = {k: torch.stack([b[k] for b in batches]) for k in batches[0]}  # (K, B, ...)
+        critic_loss, q = a0.critic_loss(batch, Stack([a.actor_target for a in agents]), Stack([a.q for a in agents]),
+                                        Stack([a.q_target for a in agents]))
+        group.step("q_opt", critic_loss.sum(), [p for a in agents for p in a.q.parameters()])
+        q_mean = q.mean((1, 2))
+        for i, a in enumerate(agents):
+            a.record_metrics(critic_loss=critic_loss[i], q_mean=q_mean[i])
+        act = [i for i, a in enumerate(agents) if a.num_updates % a0.cfg.policy_frequency == 0]
+        if act:  # targets right after (CleanRL / TD3 order)
+            stepping = [agents[i] for i in act]
+            actor_loss = a0.actor_loss(batch["obs"][act], Stack([a.actor for a in stepping]), Stack([a.q for a in stepping]))
+            group.step("actor_opt", actor_loss.sum(), [p for a in stepping for p in a.actor.parameters()])
+            for j, a in enumerate(stepping):
+                a.record_metrics(actor_loss=actor_loss[j])
+            polyak([a.actor_target for a in stepping] + [a.q_target for a in stepping],
+                   [a.actor for a in stepping] + [a.q for a in stepping], a0.cfg.tau)
+        for a in agents:
+            a.num_updates += 1
 
-    def critic_loss(self, batch: dict[str, torch.Tensor]):
-        """The sum of each critic's mse to the Bellman target of the target nets (bootstrapped
-        unless the episode truly ended), and the critics' values (critics, B)."""
+    def critic_loss(self, batch: dict[str, torch.Tensor], actor_target: Stack, q_net: Stack, q_target: Stack):
+        """Per agent (the leading dim K of ``batch``; the nets of those K agents): the sum of each
+        critic's mse to the Bellman target of the target nets (bootstrapped unless the episode
+        truly ended), (K,); and the critics' values (K, critics, B)."""
         obs, action, next_obs = batch["obs"], batch["action"], batch["next_obs"]
         with torch.no_grad():
-            next_action = torch.tanh(self.actor_target(next_obs)[0])
+            next_action = torch.tanh(actor_target(next_obs)[:, 0])
             # clipped double Q with twin critics: the smaller (with one critic, its own value)
-            q_next = self.q_target(torch.cat([next_obs, next_action], -1))[:, :, 0].amin(0)
+            q_next = q_target(torch.cat([next_obs, next_action], -1))[..., 0].amin(1)
             target = batch["reward"] + (1.0 - batch["terminated"].float()) * self.cfg.gamma * q_next
-        q = self.q(torch.cat([obs, action], -1))[:, :, 0]
-        return (q - target).pow(2).mean(1).sum(), q.detach()
+        q = q_net(torch.cat([obs, action], -1))[..., 0]
+        return (q - target[:, None]).pow(2).mean(2).sum(1), q.detach()
 
-    def actor_loss(self, obs: torch.Tensor) -> torch.Tensor:
-        """-Q1(s, mu(s)): the actor ascends the first critic (TD3's rule with twin critics)."""
-        return -self.q(torch.cat([obs, torch.tanh(self.actor(obs)[0])], -1))[0].mean()
+    def actor_loss(self, obs: torch.Tensor, actor: Stack, q_net: Stack) -> torch.Tensor:
+        """Per agent: -Q1(s, mu(s)) (the actor ascends the first critic, TD3's rule with twin
+        critics), (K,)."""
+        return -q_net(torch.cat([obs, torch.tanh(actor(obs)[:, 0])], -1))[:, 0, :, 0].mean(1)

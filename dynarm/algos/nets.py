@@ -14,6 +14,9 @@ drawn from a given generator; ``head_split`` initialises the last layer as separ
 being ``nn.LayerNorm(width)`` (eps 1e-5, affine, gamma = 1 and beta = 0 at init) with its own
 gamma and beta per member, stacked as ``(n, 1, width)`` in ``norm_weights`` / ``norm_biases``.
 Off (the default), the net has no such parameters and runs exactly the ops it ran before.
+
+``Stack`` runs the nets of K agents (one net each, of one shape) in the same pass: their
+members side by side, as the critics of one agent are.
 """
 
 from __future__ import annotations
@@ -65,12 +68,43 @@ class EnsembleMLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, in) shared by all members, or (n, B, in) -> (n, B, out). Differentiable."""
-        h = x.expand(self.n, *x.shape) if x.dim() == 2 else x
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+        return self.run(x.expand(self.n, *x.shape) if x.dim() == 2 else x, self.parameter_lists())
+
+    def parameter_lists(self) -> tuple[list[torch.Tensor], ...]:
+        """weights, biases, norm_weights, norm_biases (the last two empty without LayerNorm)."""
+        norms = (list(self.norm_weights), list(self.norm_biases)) if self.layer_norm else ([], [])
+        return list(self.weights), list(self.biases), *norms
+
+    def run(self, h: torch.Tensor, params: tuple[list[torch.Tensor], ...]) -> torch.Tensor:
+        """This net's layers with parameters ``params`` (as :meth:`parameter_lists` orders them,
+        any number of members stacked along dim 0) on ``h`` (members, B, in)."""
+        weights, biases, norm_weights, norm_biases = params
+        for i, (w, b) in enumerate(zip(weights, biases)):
             h = torch.baddbmm(b, h, w)
-            if i < len(self.weights) - 1:
+            if i < len(weights) - 1:
                 if self.layer_norm:
-                    h = torch.addcmul(self.norm_biases[i], F.layer_norm(h, h.shape[-1:], eps=LN_EPS),
-                                      self.norm_weights[i])
+                    h = torch.addcmul(norm_biases[i], F.layer_norm(h, h.shape[-1:], eps=LN_EPS), norm_weights[i])
                 h = h.relu_()  # in place, one allocation less: no backward needs the pre-activation
         return h
+
+
+class Stack:
+    """K nets of one shape (one per agent) run as one: their members' parameters concatenated along
+    dim 0, so one ``baddbmm`` per layer computes every agent's members. The concatenation is a copy
+    that autograd differentiates back to each net's own parameters (a single net's are used as they
+    are); build a Stack after each optimizer step, as it holds the weights of its making. Each
+    agent's slice of a product is computed as it would be alone, so an agent's numbers do not
+    depend on which others share the stack (tests/test_batched_seeds.py)."""
+
+    def __init__(self, nets: list[EnsembleMLP]):
+        self.net, self.k = nets[0], len(nets)
+        lists = [net.parameter_lists() for net in nets]
+        self.params = lists[0] if self.k == 1 else tuple(
+            [torch.cat(ps) for ps in zip(*(lst[j] for lst in lists))] for j in range(4))
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        """(K, B, in), agent k's input shared by its n members -> (K, n, B, out)."""
+        K, B, n = x.shape[0], x.shape[1], self.net.n
+        h = x.unsqueeze(1).expand(K, n, B, x.shape[2]).reshape(K * n, B, x.shape[2])
+        out = self.net.run(h, self.params)
+        return out.view(K, n, B, out.shape[-1])

@@ -38,8 +38,8 @@ import torch.nn.functional as F
 
 from dynarm.config import SACConfig
 
-from .base import Agent, adam, frozen_copy, polyak, step
-from .nets import EnsembleMLP
+from .base import Agent, adam, frozen_copy, polyak
+from .nets import EnsembleMLP, Stack
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
@@ -63,6 +63,7 @@ class SAC(Agent):
     name = "sac"
     NETS = ("actor", "q", "q_target")
     OPTIMIZERS = ("actor_opt", "q_opt")
+    JOINT_EXTRA = ("alpha_opt",)
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig, device, seed: int):
         super().__init__(obs_dim, act_dim, cfg, device, seed)
@@ -89,47 +90,69 @@ class SAC(Agent):
         eps = torch.randn(z.shape[0], self.act_dim, generator=self.generator, device=self.device, dtype=z.dtype)
         return squashed_gaussian(z, eps)[0]
 
-    def update(self, batch: dict[str, torch.Tensor]) -> None:
-        """One gradient step on the critics (and, every policy_frequency-th call, on the
-        actor and alpha), then the target critics. Metrics accumulate (see ``metrics``)."""
-        B, A = batch["obs"].shape[0], self.act_dim
-        alpha = self.log_alpha.detach().exp()  # the alpha used in this step's losses
-        actor_step = self.num_updates % self.cfg.policy_frequency == 0
-        eps_next = torch.randn(B, A, generator=self.generator, device=self.device)
-        eps = torch.randn(B, A, generator=self.generator, device=self.device) if actor_step else None
+    @staticmethod
+    def update_group(group, agents: list[SAC], batches: list[dict[str, torch.Tensor]]) -> None:
+        """One gradient step of each agent on its critics (and, every policy_frequency-th update,
+        on its actor and alpha), then its target critics. Metrics accumulate (see ``metrics``)."""
+        a0, K = agents[0], len(agents)
+        batch = {k: torch.stack([b[k] for b in batches]) for k in batches[0]}  # (K, B, ...)
+        B, A = batch["obs"].shape[1], a0.act_dim
+        alpha = torch.stack([a.log_alpha.detach().exp() for a in agents])  # the alpha used in this step's losses
+        actor_step = [a.num_updates % a0.cfg.policy_frequency == 0 for a in agents]
+        eps_next, eps = [], []
+        for a, act in zip(agents, actor_step):  # each agent's draws in the order it makes them alone
+            eps_next.append(torch.randn(B, A, generator=a.generator, device=a.device))
+            if act:
+                eps.append(torch.randn(B, A, generator=a.generator, device=a.device))
 
-        critic_loss, q = self.critic_loss(batch, eps_next, alpha)
-        step(self.q_opt, critic_loss)
-        self.record_metrics(critic_loss=critic_loss, alpha=alpha, q_mean=q.mean())
-        if actor_step:  # against the updated critics, as CleanRL's update
-            actor_loss, log_pi = self.actor_loss(batch["obs"], eps, alpha)
-            step(self.actor_opt, actor_loss)
-            self.record_metrics(actor_loss=actor_loss, entropy=-log_pi.mean())
-            if self.alpha_opt is not None:
-                alpha_loss = -(self.log_alpha.exp() * (log_pi + self.target_entropy)).mean()
-                step(self.alpha_opt, alpha_loss)
-                self.record_metrics(alpha_loss=alpha_loss)
-        polyak(self.q_target, self.q, self.cfg.tau)  # every update
-        self.num_updates += 1
+        actors = Stack([a.actor for a in agents])  # its weights serve both losses: the critic step leaves them
+        critic_loss, q = a0.critic_loss(batch, torch.stack(eps_next), alpha, actors,
+                                        Stack([a.q for a in agents]), Stack([a.q_target for a in agents]))
+        group.step("q_opt", critic_loss.sum(), [p for a in agents for p in a.q.parameters()])
+        q_mean = q.mean((1, 2))
+        for i, a in enumerate(agents):
+            a.record_metrics(critic_loss=critic_loss[i], alpha=alpha[i], q_mean=q_mean[i])
+        if any(actor_step):  # against the updated critics, as CleanRL's update
+            act = [i for i, s in enumerate(actor_step) if s]
+            stepping = [agents[i] for i in act]
+            if len(act) < K:
+                actors = Stack([a.actor for a in stepping])
+            actor_loss, log_pi = a0.actor_loss(batch["obs"][act], torch.stack(eps), alpha[act], actors,
+                                               Stack([a.q for a in stepping]))
+            group.step("actor_opt", actor_loss.sum(), [p for a in stepping for p in a.actor.parameters()])
+            entropy = -log_pi.mean(1)
+            for j, a in enumerate(stepping):
+                a.record_metrics(actor_loss=actor_loss[j], entropy=entropy[j])
+            if a0.alpha_opt is not None:
+                log_alphas = [a.log_alpha for a in stepping]
+                alpha_loss = -(torch.stack([la.exp() for la in log_alphas])[:, None] * (log_pi + a0.target_entropy)).mean(1)
+                group.step("alpha_opt", alpha_loss.sum(), log_alphas)
+                for j, a in enumerate(stepping):
+                    a.record_metrics(alpha_loss=alpha_loss[j])
+        polyak([a.q_target for a in agents], [a.q for a in agents], a0.cfg.tau)  # every update
+        for a in agents:
+            a.num_updates += 1
 
-    def critic_loss(self, batch: dict[str, torch.Tensor], eps_next: torch.Tensor, alpha: torch.Tensor):
-        """mse(Q1, y) + mse(Q2, y) for the soft Bellman target y, bootstrapped unless the
-        episode truly ended, and the critics' values (2, B)."""
+    def critic_loss(self, batch: dict[str, torch.Tensor], eps_next: torch.Tensor, alpha: torch.Tensor,
+                    actor: Stack, q_net: Stack, q_target: Stack):
+        """Per agent (the leading dim K of ``batch``, ``eps_next`` and ``alpha``; the nets of
+        those K agents): mse(Q1, y) + mse(Q2, y) for the soft Bellman target y, bootstrapped
+        unless the episode truly ended, (K,); and the critics' values (K, 2, B)."""
         obs, action, next_obs = batch["obs"], batch["action"], batch["next_obs"]
         with torch.no_grad():
-            next_action, next_log_pi = squashed_gaussian(self.actor(next_obs)[0], eps_next)
-            q_next = self.q_target(torch.cat([next_obs, next_action], -1)).squeeze(-1).amin(0)
+            next_action, next_log_pi = squashed_gaussian(actor(next_obs)[:, 0], eps_next)
+            q_next = q_target(torch.cat([next_obs, next_action], -1)).squeeze(-1).amin(1)
             not_done = 1.0 - batch["terminated"].float()
-            target = batch["reward"] + not_done * self.cfg.gamma * (q_next - alpha * next_log_pi)
-        q = self.q(torch.cat([obs, action], -1)).squeeze(-1)
-        return (q - target).pow(2).mean(1).sum(), q.detach()
+            target = batch["reward"] + not_done * self.cfg.gamma * (q_next - alpha[:, None] * next_log_pi)
+        q = q_net(torch.cat([obs, action], -1)).squeeze(-1)
+        return (q - target[:, None]).pow(2).mean(2).sum(1), q.detach()
 
-    def actor_loss(self, obs: torch.Tensor, eps: torch.Tensor, alpha: torch.Tensor):
-        """E[alpha log pi(a|s) - min(Q1, Q2)(s, a)], a = the actor's sample with noise ``eps``;
-        and log pi (no gradient)."""
-        pi, log_pi = squashed_gaussian(self.actor(obs)[0], eps)
-        q_pi = self.q(torch.cat([obs, pi], -1)).squeeze(-1).min(0).values
-        return (alpha * log_pi - q_pi).mean(), log_pi.detach()
+    def actor_loss(self, obs: torch.Tensor, eps: torch.Tensor, alpha: torch.Tensor, actor: Stack, q_net: Stack):
+        """Per agent: E[alpha log pi(a|s) - min(Q1, Q2)(s, a)], a = the actor's sample with noise
+        ``eps``, (K,); and log pi (K, B, no gradient)."""
+        pi, log_pi = squashed_gaussian(actor(obs)[:, 0], eps)
+        q_pi = q_net(torch.cat([obs, pi], -1)).squeeze(-1).min(1).values
+        return (alpha[:, None] * log_pi - q_pi).mean(1), log_pi.detach()
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "log_alpha": self.log_alpha.detach().clone(),
