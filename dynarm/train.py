@@ -17,6 +17,8 @@ run stopped and its last checkpoint; the MCAP file is closed, the checkpoint who
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import hashlib
 import math
 import os
@@ -134,21 +136,35 @@ def train(c: dict) -> dict:
     (time outside updates), ``updates_per_s`` (time in updates). Holds the run directory as its
     writer; an interruption is a :class:`dynarm.cli.Interrupted`, a refused write a
     :class:`dynarm.cli.Failure`, each saying where the run stopped."""
-    run_dir = Path(c["run_dir"])
-    with rundir.writer(run_dir):
-        state = open_run(c)
-        checkpointed = None if state is None else state["episodes_done"]
-        progress = {"episodes": checkpointed or 0, "checkpoint": checkpointed}
+    return train_group([c])[0]
+
+
+def train_group(cs: list[dict]) -> list[dict]:
+    """Train the runs of configs ``cs`` (of one shape: they differ in their seed and run
+    directory) side by side in this process, one env each and their updates as one
+    (:class:`dynarm.algos.base.AgentGroup`); each run's directory, records and checkpoints are
+    those it writes alone. Returns :func:`train`'s figures for each."""
+    run_dirs = [Path(c["run_dir"]) for c in cs]
+    with contextlib.ExitStack() as held:
+        for run_dir in run_dirs:
+            held.enter_context(rundir.writer(run_dir))
+        states = [open_run(c) for c in cs]
+        progress = [{"episodes": (s or {}).get("episodes_done", 0), "checkpoint": None if s is None else s["episodes_done"]}
+                    for s in states]
         try:
-            return _train(c, state, progress)
+            return _train(cs, states, progress)
         except KeyboardInterrupt as e:
-            raise cli.Interrupted(f"interrupted at episode {progress['episodes']}", _go_on(run_dir, progress),
+            where = [(f"interrupted at episode {p['episodes']}", _go_on(d, p)) for d, p in zip(run_dirs, progress)]
+            if len(cs) == 1:
+                raise cli.Interrupted(*where[0], cli.interrupt_status(e)) from None
+            raise cli.Interrupted("interrupted", "; ".join(f"{d.name}: {w}, {then}" for d, (w, then) in zip(run_dirs, where)),
                                   cli.interrupt_status(e)) from None
         except OSError as e:
             if not cli.write_failed(e):
                 raise
-            raise cli.Failure(f"{cli.describe(e)}, at episode {progress['episodes']}; {_go_on(run_dir, progress)} "
-                              "once it can be written") from None
+            where = "; ".join((f"{d.name}: " if len(cs) > 1 else "") + f"at episode {p['episodes']}; {_go_on(d, p)}"
+                              for d, p in zip(run_dirs, progress))
+            raise cli.Failure(f"{cli.describe(e)}, {where} once it can be written") from None
 
 
 def _go_on(run_dir: Path, progress: dict) -> str:
@@ -160,158 +176,210 @@ def _go_on(run_dir: Path, progress: dict) -> str:
     return "nothing was written; start it again with the same command"
 
 
-def _train(c: dict, state: dict | None, progress: dict) -> dict:
-    """:func:`train`'s work, from the checkpoint ``state`` (None: a fresh run); keeps ``progress``
-    (``episodes`` done, the last ``checkpoint``'s episode) up to date."""
+@dataclasses.dataclass
+class _Run:
+    """One run of a group being trained: its config, env, agent, buffer, generator of warm-up
+    actions and buffer samples, recorder, counts (as a checkpoint holds them) and
+    :func:`train_group`'s ``progress`` entry; the loop's own state is added by :func:`_loop`."""
+
+    c: dict
+    env: object
+    agent: object
+    buffer: object
+    gen: torch.Generator
+    progress: dict
+    counts: dict = dataclasses.field(default_factory=lambda: dict(
+        episodes_done=0, global_step=0, updates=0, update_credit=0.0, wall_time=0.0, file_index=0))
+    recorder: object = None
+
+
+def _train(cs: list[dict], states: list[dict | None], progress: list[dict]) -> list[dict]:
+    """:func:`train_group`'s work, each run from its checkpoint ``states[i]`` (None: a fresh
+    run); keeps ``progress`` (``episodes`` done, the last ``checkpoint``'s episode) up to date."""
     from dynarm.algos import ReplayBuffer, make_algo
+    from dynarm.algos.base import AgentGroup
     from dynarm.recording import NullRecorder, RunRecorder
     from dynarm.task import make_env
 
-    torch.set_num_threads(c["torch_threads"])
-    run_dir, mcap_dir = Path(c["run_dir"]), Path(c["run_dir"]) / "mcap"
-    ckpt_path = run_dir / "checkpoints" / "latest.pt"
-    device = torch.device(c["device"])
-    task, train_cfg = c["task"], c["train"]
-    env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task,
-                   compile=c["compile"])
-    agent = make_algo(c["algo"]["name"], env.obs_dim, 6, {k: v for k, v in c["algo"].items() if k != "name"},
-                      device=device, seed=c["seed"])
-    buffer = ReplayBuffer(train_cfg["buffer_size"], env.obs_dim, 6, device=device)
-    gen = torch.Generator().manual_seed(c["seed"] + 12345)  # random warm-up actions, buffer sampling
-    env.reset(seed=c["seed"])
-    counts = dict(episodes_done=0, global_step=0, updates=0, update_credit=0.0, wall_time=0.0, file_index=0)
-    # Only now, with everything built and loaded, does anything on disk change.
-    if state is None:
-        rundir.set_aside(sorted(mcap_dir.glob("train-*.mcap")), "restarted")  # resume=true before any checkpoint
-        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-        rundir.write_config(run_dir, c)
-        rundir.write_commit(run_dir)  # what dynarm.tools.export records as the run's commit
-    else:
-        with rundir.reading(ckpt_path):
-            agent.load_state_dict(state["agent"])
-            buffer.load_state_dict(state["buffer"])
-            gen.set_state(state["gen"])
-            env.set_rng_state(state["env_rng"])
-            counts = {k: state[k] for k in counts}
-        # Files written after the checkpoint hold episodes that will be run again: keep them aside.
-        rundir.set_aside([p for p in sorted(mcap_dir.glob("train-*.mcap"))
-                          if int(p.stem.split("-")[1]) >= counts["file_index"]], "after-checkpoint")
-    recorder = (RunRecorder(mcap_dir, "train", c, start_index=counts["file_index"]) if c["record"]
-                else NullRecorder(counts["file_index"]))
+    torch.set_num_threads(cs[0]["torch_threads"])
+    runs: list[_Run] = []
     try:
-        return _loop(c, env, agent, buffer, gen, recorder, counts, progress)
+        for c, state, prog in zip(cs, states, progress):
+            run_dir, mcap_dir = Path(c["run_dir"]), Path(c["run_dir"]) / "mcap"
+            device, task, train_cfg = torch.device(c["device"]), c["task"], c["train"]
+            env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task,
+                           compile=c["compile"])
+            agent = make_algo(c["algo"]["name"], env.obs_dim, 6, {k: v for k, v in c["algo"].items() if k != "name"},
+                              device=device, seed=c["seed"])
+            buffer = ReplayBuffer(train_cfg["buffer_size"], env.obs_dim, 6, device=device)
+            gen = torch.Generator().manual_seed(c["seed"] + 12345)  # random warm-up actions, buffer sampling
+            env.reset(seed=c["seed"])
+            run = _Run(c, env, agent, buffer, gen, prog)
+            runs.append(run)
+            # Only now, with everything built and loaded, does anything on disk change.
+            if state is None:
+                rundir.set_aside(sorted(mcap_dir.glob("train-*.mcap")), "restarted")  # resume=true before any checkpoint
+                (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+                rundir.write_config(run_dir, c)
+                rundir.write_commit(run_dir)  # what dynarm.tools.export records as the run's commit
+            else:
+                with rundir.reading(run_dir / "checkpoints" / "latest.pt"):
+                    agent.load_state_dict(state["agent"])
+                    buffer.load_state_dict(state["buffer"])
+                    gen.set_state(state["gen"])
+                    env.set_rng_state(state["env_rng"])
+                    run.counts = {k: state[k] for k in run.counts}
+                # Files written after the checkpoint hold episodes that will be run again: keep them aside.
+                rundir.set_aside([p for p in sorted(mcap_dir.glob("train-*.mcap"))
+                                  if int(p.stem.split("-")[1]) >= run.counts["file_index"]], "after-checkpoint")
+            run.recorder = (RunRecorder(mcap_dir, "train", c, start_index=run.counts["file_index"]) if c["record"]
+                            else NullRecorder(run.counts["file_index"]))
+        group = AgentGroup([r.agent for r in runs])  # after loading: it shares the agents' optimizer state
+        return _loop(runs, group)
     finally:
-        try:
-            recorder.close()  # an interrupted run's file reads to its end
-        except OSError:
-            pass  # a refused write: the file stays as it is (a crashed file), the error is the one reported
-        env.close()
+        for r in runs:
+            try:
+                if r.recorder is not None:
+                    r.recorder.close()  # an interrupted run's file reads to its end
+            except OSError:
+                pass  # a refused write: the file stays as it is (a crashed file), the error is the one reported
+            r.env.close()
 
 
-def _loop(c: dict, env, agent, buffer, gen, recorder, counts: dict, progress: dict) -> dict:
-    """The training loop of :func:`_train`, from ``counts``; returns :func:`train`'s figures."""
+def _loop(runs: list[_Run], group) -> list[dict]:
+    """The training loop of :func:`_train`: each run from its ``counts``, all stepped together, one
+    env step each, and updated together; a run that has trained its episodes leaves the loop
+    (its final agent saved) while the others go on. Returns :func:`train`'s figures, per run."""
     from tqdm import tqdm
 
     from dynarm.rollout import Episodes
     from dynarm.task.rewards import guidance_rate
 
-    run_dir = Path(c["run_dir"])
-    ckpt_path = run_dir / "checkpoints" / "latest.pt"
-    device, task, train_cfg, n = torch.device(c["device"]), c["task"], c["train"], env.num_envs
-    episodes_done, global_step, updates = counts["episodes_done"], counts["global_step"], counts["updates"]
-    update_credit, wall_offset = counts["update_credit"], counts["wall_time"]
     t0 = time.perf_counter()
-    episodes = Episodes(env, recorder, first_episode=episodes_done, clock=lambda: wall_offset + time.perf_counter() - t0)
-
-    def rate_now() -> float:
-        return guidance_rate(episodes_done, c["episodes"]) if task["guidance"] else 1.0
-
-    env.set_rate(rate_now())
-    obs = episodes.start()
-    recent: list[dict] = []
-    period_updates = 0  # updates since the last /train/metrics record
-    every = train_cfg["checkpoint_every"]
-    next_checkpoint = (episodes_done // every + 1) * every
-    t_updates = 0.0
-    steps_at_start, updates_at_start = global_step, updates
-    bar = tqdm(total=c["episodes"], initial=episodes_done, unit="ep", disable=not c["progress"], dynamic_ncols=True,
-               desc=f"{task['name']} {c['algo']['name']} {c['variant']} s{c['seed']}")
-    while episodes_done < c["episodes"]:
-        # act: uniform random during warm-up, then the policy (its own seeded noise)
-        if global_step < train_cfg["learning_starts"]:
-            action = (2 * torch.rand(n, 6, generator=gen) - 1).to(device)
-        else:
-            action = agent.act(obs.to(device))
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        global_step += n
-        # next_obs is the real last observation even when the episode ends: the reset below
-        # writes into a copy of it, and the buffer copies what it stores.
-        buffer.add(obs.to(device), action, reward.to(device), next_obs.to(device), terminated.to(device))
-        # update
-        if global_step >= train_cfg["learning_starts"] and len(buffer) >= agent.cfg.batch_size:
-            update_credit += train_cfg["updates_per_step"] * n
+    for i, r in enumerate(runs):
+        c, n = r.c, r.env.num_envs
+        r.device, r.task, r.train_cfg, r.n = torch.device(c["device"]), c["task"], c["train"], n
+        r.episodes_done, r.global_step, r.updates = r.counts["episodes_done"], r.counts["global_step"], r.counts["updates"]
+        r.update_credit, r.wall_offset = r.counts["update_credit"], r.counts["wall_time"]
+        r.episodes = Episodes(r.env, r.recorder, first_episode=r.episodes_done,
+                              clock=lambda r=r: r.wall_offset + time.perf_counter() - t0)
+        r.env.set_rate(_rate_now(r, guidance_rate))
+        r.obs = r.episodes.start()
+        r.recent: list[dict] = []
+        r.period_updates = 0  # updates since the last /train/metrics record
+        r.next_checkpoint = (r.episodes_done // r.train_cfg["checkpoint_every"] + 1) * r.train_cfg["checkpoint_every"]
+        r.t_updates = 0.0  # time in the group updates this run took part in
+        r.steps_at_start, r.updates_at_start = r.global_step, r.updates
+        r.bar = tqdm(total=c["episodes"], initial=r.episodes_done, unit="ep", disable=not c["progress"],
+                     dynamic_ncols=True, position=i if len(runs) > 1 else None,
+                     desc=f"{r.task['name']} {c['algo']['name']} {c['variant']} s{c['seed']}")
+    stats: dict[int, dict] = {}
+    active = [i for i, r in enumerate(runs) if r.episodes_done < r.c["episodes"]]
+    for i in set(range(len(runs))) - set(active):  # (a run with all its episodes trained: nothing to do)
+        stats[i] = _end(runs[i], t0)
+    while active:
+        # act: uniform random during warm-up, then the policy (its own seeded noise); step and store
+        for i in active:
+            r = runs[i]
+            if r.global_step < r.train_cfg["learning_starts"]:
+                action = (2 * torch.rand(r.n, 6, generator=r.gen) - 1).to(r.device)
+            else:
+                action = r.agent.act(r.obs.to(r.device))
+            r.next_obs, reward, terminated, truncated, r.info = r.env.step(action)
+            r.global_step += r.n
+            # next_obs is the real last observation even when the episode ends: the reset below
+            # writes into a copy of it, and the buffer copies what it stores.
+            r.buffer.add(r.obs.to(r.device), action, reward.to(r.device), r.next_obs.to(r.device), terminated.to(r.device))
+            r.done = (terminated, truncated)
+            if r.global_step >= r.train_cfg["learning_starts"] and len(r.buffer) >= r.agent.cfg.batch_size:
+                r.update_credit += r.train_cfg["updates_per_step"] * r.n
+        # update: each run as many times as its credit allows, the runs due updated together
+        while due := [i for i in active if runs[i].update_credit >= 1.0]:
             tu = time.perf_counter()
-            while update_credit >= 1.0:
-                agent.update(buffer.sample(agent.cfg.batch_size, gen))
-                updates += 1
-                period_updates += 1
-                update_credit -= 1.0
-            t_updates += time.perf_counter() - tu
-        # record the step; write, summarise and count finished episodes
-        finished = episodes.record(info, terminated, truncated)
-        if not finished:
-            obs = next_obs
-            continue
-        for i in finished:
-            recent = (recent + [episodes.finish(i)])[-100:]
-            episodes_done += 1
-            progress["episodes"] = episodes_done
-            bar.update(1)
-            if episodes_done % train_cfg["metrics_every"] == 0:
-                el = time.perf_counter() - t0
-                means = agent.metrics()  # over the period's updates; NaN for a term none computed
-                recorder.write_metrics(dict(
-                    episode=episodes_done, env_steps=global_step, updates=updates,
-                    # None before the first update and for terms an algorithm lacks
-                    **{k: (None if period_updates == 0 or math.isnan(means[k]) else means[k]) for k in ALGO_METRICS},
-                    updates_per_s=(updates - updates_at_start) / max(t_updates, 1e-9),
-                    env_steps_per_s=(global_step - steps_at_start) / max(el - t_updates, 1e-9),
-                    wall_time=wall_offset + el,
-                ))
-                period_updates = 0
-        if c["progress"]:
-            bar.set_postfix_str(
-                f"steps/s {(global_step - steps_at_start) / (time.perf_counter() - t0):.0f}  "
-                f"succ {sum(r['success'] for r in recent) / len(recent):.0%}  "
-                f"ret {sum(r['return'] for r in recent) / len(recent):.1f}  rate {rate_now():.2f}"
-            )
-        # checkpoint: a new MCAP file starts with it, so a crash loses at most one period
-        if episodes_done >= next_checkpoint or episodes_done >= c["episodes"]:
-            next_checkpoint = (episodes_done // every + 1) * every
-            with cli.signals_deferred():  # the new file and the checkpoint naming it, both or neither
-                file_index = recorder.rotate()
-                rundir.save_checkpoint(
-                    ckpt_path, rundir.config_identity(c), agent=agent.state_dict(), buffer=buffer.state_dict(),
-                    gen=gen.get_state(), env_rng=env.rng_state(), episodes_done=episodes_done, global_step=global_step,
-                    updates=updates, update_credit=update_credit, wall_time=wall_offset + time.perf_counter() - t0,
-                    file_index=file_index)
-                progress["checkpoint"] = episodes_done
-        if episodes_done >= c["episodes"]:
-            break
-        # reset the finished envs into fresh episodes, at the rate of the episode count now
-        env.set_rate(rate_now())
-        obs = episodes.restart(next_obs, finished)
-    bar.close()
-    recorder.close()
+            group.update({i: runs[i].buffer.sample(runs[i].agent.cfg.batch_size, runs[i].gen) for i in due})
+            tu = time.perf_counter() - tu
+            for i in due:
+                r = runs[i]
+                r.updates += 1
+                r.period_updates += 1
+                r.update_credit -= 1.0
+                r.t_updates += tu
+        for i in list(active):
+            if _record(runs[i], t0, guidance_rate):
+                active.remove(i)
+                stats[i] = _end(runs[i], t0)
+    return [stats[i] for i in range(len(runs))]
+
+
+def _rate_now(r: _Run, guidance_rate) -> float:
+    """The guidance rate of run ``r`` now, from its count of completed training episodes."""
+    return guidance_rate(r.episodes_done, r.c["episodes"]) if r.task["guidance"] else 1.0
+
+
+def _record(r: _Run, t0: float, guidance_rate) -> bool:
+    """Run ``r``'s step after its update: record it; write, summarise and count finished episodes;
+    checkpoint; reset the finished envs. Whether the run has trained all its episodes."""
+    c, train_cfg, progress = r.c, r.train_cfg, r.progress
+    finished = r.episodes.record(r.info, *r.done)
+    if not finished:
+        r.obs = r.next_obs
+        return False
+    for i in finished:
+        r.recent = (r.recent + [r.episodes.finish(i)])[-100:]
+        r.episodes_done += 1
+        progress["episodes"] = r.episodes_done
+        r.bar.update(1)
+        if r.episodes_done % train_cfg["metrics_every"] == 0:
+            el = time.perf_counter() - t0
+            means = r.agent.metrics()  # over the period's updates; NaN for a term none computed
+            r.recorder.write_metrics(dict(
+                episode=r.episodes_done, env_steps=r.global_step, updates=r.updates,
+                # None before the first update and for terms an algorithm lacks
+                **{k: (None if r.period_updates == 0 or math.isnan(means[k]) else means[k]) for k in ALGO_METRICS},
+                updates_per_s=(r.updates - r.updates_at_start) / max(r.t_updates, 1e-9),
+                env_steps_per_s=(r.global_step - r.steps_at_start) / max(el - r.t_updates, 1e-9),
+                wall_time=r.wall_offset + el,
+            ))
+            r.period_updates = 0
+    if c["progress"]:
+        r.bar.set_postfix_str(
+            f"steps/s {(r.global_step - r.steps_at_start) / (time.perf_counter() - t0):.0f}  "
+            f"succ {sum(e['success'] for e in r.recent) / len(r.recent):.0%}  "
+            f"ret {sum(e['return'] for e in r.recent) / len(r.recent):.1f}  rate {_rate_now(r, guidance_rate):.2f}"
+        )
+    # checkpoint: a new MCAP file starts with it, so a crash loses at most one period
+    if r.episodes_done >= r.next_checkpoint or r.episodes_done >= c["episodes"]:
+        every = train_cfg["checkpoint_every"]
+        r.next_checkpoint = (r.episodes_done // every + 1) * every
+        with cli.signals_deferred():  # the new file and the checkpoint naming it, both or neither
+            file_index = r.recorder.rotate()
+            rundir.save_checkpoint(
+                Path(c["run_dir"]) / "checkpoints" / "latest.pt", rundir.config_identity(c), agent=r.agent.state_dict(),
+                buffer=r.buffer.state_dict(), gen=r.gen.get_state(), env_rng=r.env.rng_state(),
+                episodes_done=r.episodes_done, global_step=r.global_step, updates=r.updates,
+                update_credit=r.update_credit, wall_time=r.wall_offset + time.perf_counter() - t0, file_index=file_index)
+            progress["checkpoint"] = r.episodes_done
+    if r.episodes_done >= c["episodes"]:
+        return True
+    # reset the finished envs into fresh episodes, at the rate of the episode count now
+    r.env.set_rate(_rate_now(r, guidance_rate))
+    r.obs = r.episodes.restart(r.next_obs, finished)
+    return False
+
+
+def _end(r: _Run, t0: float) -> dict:
+    """Close run ``r``'s bar and recorder, say what it trained, save its final agent; its figures."""
+    r.bar.close()
+    r.recorder.close()
     el = time.perf_counter() - t0
-    stats = dict(run_dir=run_dir, episodes=episodes_done, env_steps=global_step, updates=updates, seconds=el,
-                 env_steps_per_s=(global_step - steps_at_start) / max(el - t_updates, 1e-9),
-                 updates_per_s=(updates - updates_at_start) / max(t_updates, 1e-9))
-    n_recent = max(len(recent), 1)
-    print(f"trained {episodes_done} episodes ({global_step} env steps, {updates} updates) in {el:.0f} s: "
-          f"env {stats['env_steps_per_s']:.0f} steps/s, {stats['updates_per_s']:.0f} updates/s; last {len(recent)} "
-          f"episodes {sum(r['success'] for r in recent) / n_recent:.0%} success -> {run_dir}")
-    rundir.save_agent(run_dir, agent)
+    stats = dict(run_dir=Path(r.c["run_dir"]), episodes=r.episodes_done, env_steps=r.global_step, updates=r.updates,
+                 seconds=el, env_steps_per_s=(r.global_step - r.steps_at_start) / max(el - r.t_updates, 1e-9),
+                 updates_per_s=(r.updates - r.updates_at_start) / max(r.t_updates, 1e-9))
+    n_recent = max(len(r.recent), 1)
+    print(f"trained {r.episodes_done} episodes ({r.global_step} env steps, {r.updates} updates) in {el:.0f} s: "
+          f"env {stats['env_steps_per_s']:.0f} steps/s, {stats['updates_per_s']:.0f} updates/s; last {len(r.recent)} "
+          f"episodes {sum(e['success'] for e in r.recent) / n_recent:.0%} success -> {r.c['run_dir']}")
+    rundir.save_agent(Path(r.c["run_dir"]), r.agent)
     return stats
 
 
