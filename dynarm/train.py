@@ -50,6 +50,8 @@ def resolve_config(cfg: DictConfig, overrides_name: str = "") -> dict:
     except Exception as e:  # interpolation errors and the like
         raise ConfigError(f"bad config: {e}") from None
     c.pop("hydra", None)
+    if c.pop("seeds", None) is not None:
+        raise ConfigError("seeds=[...] stands for several runs: resolve_configs gives each one's config")
     c = {"config_version": config.CONFIG_VERSION, **c}  # the layout this dynarm writes (config.migrate)
     rundir.check_settings(c)
     if c["device"] == "auto":
@@ -72,6 +74,26 @@ def resolve_config(cfg: DictConfig, overrides_name: str = "") -> dict:
         began = _recorded(Path(c["run_dir"]), "compile")
         c["compile"] = began if isinstance(began, bool) else c["episodes"] >= config.COMPILE_FROM_EPISODES
     return c
+
+
+def resolve_configs(cfg: DictConfig, overrides_name: str = "") -> list[dict]:
+    """The run configs of a command: :func:`resolve_config`'s one, or with ``seeds=[k, ...]`` one per
+    seed, each the very config (and run directory) that ``seed=k`` in its place resolves to."""
+    seeds = cfg.get("seeds")
+    if seeds is None:
+        return [resolve_config(cfg, overrides_name)]
+    seeds = list(seeds) if OmegaConf.is_list(seeds) else seeds
+    if (not isinstance(seeds, list) or not seeds or len(set(seeds)) != len(seeds)
+            or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in seeds)):
+        raise ConfigError(f"seeds={seeds} must be a list of distinct seeds >= 0, e.g. seeds=[0,1,2]")
+    if cfg.get("run_dir") is not None:
+        raise ConfigError("run_dir names one run; seeds=[...] trains several: give out_dir instead")
+    out = []
+    for k in seeds:
+        one = cfg.copy()
+        one.seeds, one.seed = None, k
+        out.append(resolve_config(one, overrides_name))
+    return out
 
 
 def _recorded(run_dir: Path, key: str):
@@ -404,17 +426,27 @@ def train_job(cfg: DictConfig) -> None:
 
     hc = HydraConfig.get()
     try:
-        c = resolve_config(cfg, hc.job.override_dirname)
-        with rundir.writer(c["run_dir"]):  # one writer from the first check to the evaluation's end
-            if c["resume"] == "auto" and finished(c):
-                print(f"{c['run_dir']}: trained and evaluated already; nothing to do (resume=auto)")
+        if cfg.get("seeds") is not None and any(o.split("=")[0].lstrip("+~") == "seed" for o in hc.overrides.task):
+            raise ConfigError("give seed=k or seeds=[k, ...], not both")
+        cs = resolve_configs(cfg, hc.job.override_dirname)
+        with contextlib.ExitStack() as held:  # one writer of each run from the first check to the evaluation's end
+            for c in cs:
+                held.enter_context(rundir.writer(c["run_dir"]))
+            todo = []
+            for c in cs:
+                if c["resume"] == "auto" and finished(c):
+                    print(f"{c['run_dir']}: trained and evaluated already; nothing to do (resume=auto)")
+                else:
+                    todo.append(c)
+            if not todo:
                 return
-            stats = train(c)
-            results = _evaluate_at_end(c, stats["run_dir"]) if evaluates_at_end(c) else None
+            stats = train_group(todo)
+            results = [_evaluate_at_end(c, st["run_dir"]) if evaluates_at_end(c) else None for c, st in zip(todo, stats)]
         if hc.mode != RunMode.MULTIRUN:  # a sweep's jobs end without it: their lines would interleave
             from dynarm import next_steps
 
-            next_steps.report(c, stats, results)
+            for c, st, res in zip(todo, stats, results):
+                next_steps.report(c, st, res)
     except Exception as e:
         if hc.mode != RunMode.MULTIRUN:
             raise _Escape(e) from None

@@ -12,6 +12,7 @@ defaults:
   - override hydra/hydra_logging: disabled
 
 episodes: ${task.train_episodes}   # training episodes; the paper's 5,000 (Env1) / 10,000 (Env2)
+seeds: null                 # [0,1,2]: these seeds' runs side by side in one process, each as seed=k alone (dynarm/train.py)
 
 hydra:
   run:
@@ -26,4 +27,4 @@ hydra:
       override_dirname:       # run dirs: <task>[-<reading>]-<algo>-<variant>-s<seed>[-<hash of every other override>]
         kv_sep: "="
         item_sep: ","
-        exclude_keys: [task, reading, algo, variant, seed, resume, progress, torch_threads, out_dir, run_dir]
+        exclude_keys: [task, reading, algo, variant, seed, seeds, resume, progress, torch_threads, out_dir, run_dir]
