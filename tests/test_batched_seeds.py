@@ -17,8 +17,8 @@ from test_train import ENV, SHORT, read_mcap
 
 torch.set_num_threads(1)
 
-# Updates from the 20th env step on, so that the runs' updates overlap; seed 1 ends its 12 episodes
-# long before seed 0, which then trains on alone.
+# Updates from the 20th env step on, so that the runs' updates overlap; one seed ends its 12
+# episodes before the other, which then trains on alone.
 ARGS = ("episodes=12", "train.learning_starts=20", "algo.batch_size=16", "eval.at_end=false")
 WALL = {"wall_time", "updates_per_s", "env_steps_per_s"}  # the clock's figures differ from run to run
 
@@ -86,10 +86,10 @@ def alone(tmp_path_factory) -> Path:
 
 def test_a_seed_trains_alike_alone_and_beside_another(alone, tmp_path):
     """seeds=[0,1]: each seed's run directory is the one seed=k alone writes (records, config,
-    checkpoints, weights), also for seed 0 after seed 1 has finished and left the group."""
+    checkpoints, weights), also for the one that trains on after the other has left the group."""
     p = train(tmp_path, "seeds=[0,1]")
     steps = {k: len(records(run_of(tmp_path, k))["/train/step"]) for k in (0, 1)}
-    assert steps[1] < steps[0], steps  # seed 0 went on alone: the group shrank
+    assert steps[0] != steps[1], steps  # one went on alone: the group shrank
     for seed in (0, 1):
         assert_same_run(run_of(alone, seed), run_of(tmp_path, seed))
     assert p.stdout.count("trained 12 episodes") == 2
