@@ -7,6 +7,7 @@
     python -m dynarm.bench updates [--threads 1 2] [--rounds 10] [--calls 20] [--env] [--cpu-time]
 
     python -m dynarm.bench train [--task DynArmEnv2] [--episodes 200] [--threads 1]
+    python -m dynarm.bench train --agents 1 2 4 8 --threads 1 2 [--episodes 10] [--learning-starts 100]
 
     python -m dynarm.bench startup [--commands train evaluate watch] [--episodes 2] [--trials 5] [--run RUN]
 
@@ -31,7 +32,9 @@ store, update), end to end.
 ``train``: a short improved-SAC run of the trainer at its defaults (updates_per_step 1,
 step math compiled), twice — recording every step to MCAP, and not recording — with
 env steps/s, updates/s, what recording costs, and the wall clock projected for the
-task's full budget.
+task's full budget. With ``--agents K ...``: K agents trained side by side in one process
+(``seeds=[0..K-1]``, :func:`dynarm.train.train_group`) for each K and thread count, as a markdown
+table of per-agent rates and the group's agent env steps per wall second in all, against K = 1.
 
 ``startup``: what a user waits for. Each command (a short training run, ``dynarm.evaluate RUN
 --set crossing``, ``dynarm-watch RUN --set crossing --save``) runs in a fresh process twice:
@@ -433,6 +436,49 @@ def bench_train(task: str, episodes: int, threads: int, learning_starts: int) ->
                 projected_min=full * STEPS_PER_EPISODE * per_step_full / 60)
 
 
+def bench_train_group(task: str, episodes: int, threads: list[int], agents: list[int], learning_starts: int) -> list[dict]:
+    """Short trainings of K agents side by side in one process (``seeds=[0..K-1]``, recording,
+    eager env steps) for each thread count and K: each row's per-agent rates (env steps/s outside
+    updates, updates/s in them, as a run's metrics give them) and the group's in all (agent env
+    steps per wall second)."""
+    import tempfile
+
+    from hydra import compose, initialize_config_dir
+
+    from dynarm import train as trainer
+
+    conf = str(Path(trainer.__file__).parent / "conf")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp, initialize_config_dir(config_dir=conf, version_base=None):
+        for t in threads:
+            for k in agents:
+                cfg = compose("train", overrides=[
+                    f"task={task}", f"episodes={episodes}", f"train.learning_starts={learning_starts}",
+                    f"torch_threads={t}", "eval.at_end=false", "progress=false", "compile=false",
+                    f"seeds=[{','.join(str(i) for i in range(k))}]", f"out_dir={tmp}/t{t}-k{k}"])
+                t0 = time.perf_counter()
+                stats = trainer.train_group(trainer.resolve_configs(cfg))
+                wall = time.perf_counter() - t0
+                steps, updates = sum(s["env_steps"] for s in stats), sum(s["updates"] for s in stats)
+                rows.append(dict(threads=t, agents=k, env_steps=steps, updates=updates, wall_s=wall,
+                                 env_steps_per_s=sum(s["env_steps_per_s"] for s in stats) / k,
+                                 updates_per_s=sum(s["updates_per_s"] for s in stats) / k,
+                                 loop_steps_per_s=steps / max(s["seconds"] for s in stats)))
+    return rows
+
+
+def print_train_group(rows: list[dict]) -> None:
+    """The table of bench_train_group, in markdown; ``in all`` ratios against K = 1 at that thread count."""
+    print("| threads | agents K | env steps/s per agent | updates/s per agent | agent updates/s in all "
+          "| agent env steps/s in all (loop) | in all / K=1 | wall s (build included) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        one = next((x for x in rows if x["threads"] == r["threads"] and x["agents"] == 1), None)
+        ratio = f"{r['loop_steps_per_s'] / one['loop_steps_per_s']:.2f}" if one else "—"
+        print(f"| {r['threads']} | {r['agents']} | {r['env_steps_per_s']:.0f} | {r['updates_per_s']:.0f} "
+              f"| {r['agents'] * r['updates_per_s']:.0f} | {r['loop_steps_per_s']:.0f} | {ratio} | {r['wall_s']:.0f} |")
+
+
 # ---------------------------------------------------------------------------- startup
 STARTUP_COMMANDS = ("train", "evaluate", "watch")
 # a committed run (compile: true), in the repository beside this package
@@ -525,8 +571,10 @@ def main(argv: list[str] | None = None) -> int:
     t = sub.add_parser("train", help="a short training run: env steps/s, updates/s, recording cost, projection")
     t.add_argument("--task", default="DynArmEnv2", choices=["DynArmEnv1", "DynArmEnv2"])
     t.add_argument("--episodes", type=int, default=200)
-    t.add_argument("--threads", type=int, default=1, help="torch threads of the training process")
+    t.add_argument("--threads", type=int, nargs="+", default=[1], help="torch threads of the training process")
     t.add_argument("--learning-starts", type=int, default=500, help="env steps before the first update")
+    t.add_argument("--agents", type=int, nargs="+", help="instead: K agents side by side in one process (seeds=[...]) "
+                   "for each K and thread count, e.g. --agents 1 2 4 8 --threads 1 2")
     st = sub.add_parser("startup", help="seconds from a command to its first env step, cold and warm compile caches")
     st.add_argument("--commands", nargs="+", default=list(STARTUP_COMMANDS), choices=STARTUP_COMMANDS)
     st.add_argument("--episodes", type=int, default=2, help="episodes of the short training run")
@@ -545,9 +593,16 @@ def main(argv: list[str] | None = None) -> int:
             print(f"floor, {t} thread(s): {SAC_PRODUCTS} products {HIDDEN}x{HIDDEN}x{BATCH} alone take "
                   f"{ms:.2f} ms = {1e3 / ms:.0f} SAC updates/s at most")
         return 0
+    if a.what == "train" and a.agents:
+        print(f"{a.task}, {a.episodes} episodes of improved SAC per agent, updates_per_step 1, learning_starts "
+              f"{a.learning_starts}, recording, eager env steps; agents trained side by side in one process")
+        print_train_group(bench_train_group(a.task, a.episodes, a.threads, a.agents, a.learning_starts))
+        return 0
     if a.what == "train":
-        r = bench_train(a.task, a.episodes, a.threads, a.learning_starts)
-        print(f"{a.task}, {a.episodes} episodes of improved SAC, updates_per_step 1, torch threads {a.threads}")
+        if len(a.threads) != 1:
+            p.error("train without --agents times one thread count: give one --threads")
+        r = bench_train(a.task, a.episodes, a.threads[0], a.learning_starts)
+        print(f"{a.task}, {a.episodes} episodes of improved SAC, updates_per_step 1, torch threads {a.threads[0]}")
         print(f"{'recording':<10} {'env steps':>9} {'updates':>8} {'seconds':>8} {'env steps/s':>11} {'updates/s':>9}")
         for name, x in (("on", r["on"]), ("off", r["off"])):
             print(f"{name:<10} {x['env_steps']:>9} {x['updates']:>8} {x['seconds']:>8.1f} {x['env_steps_per_s']:>11.0f} "

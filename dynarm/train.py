@@ -3,11 +3,20 @@
     python -m dynarm.train task=DynArmEnv2 algo=sac variant=improved seed=0 [episodes=N]
     python -m dynarm.train -m seed=0,1,2 variant=improved,traditional     # a sweep
     python -m dynarm.train task=DynArmEnv1 seed=0 resume=true             # continue a run
+    python -m dynarm.train task=DynArmEnv2 'seeds=[0,1,2,3,4]'            # five runs side by side
 
 Reads top to bottom: config -> run directory -> env, agent, buffer -> the loop (act,
 step, store, update, record, reset) -> checkpoints -> evaluation. The guidance ``rate``
 comes from the count of completed training episodes, ``ln(e + 1) / ln(E + 1)``; the buffer
 stores the policy's own action ``a_t`` whatever was executed.
+
+``seeds=[k, ...]`` trains several runs in one process (:func:`train_group`): each its own env,
+buffer, generators and run directory, exactly those of ``seed=k`` alone, their agents updated as
+one (:class:`dynarm.algos.base.AgentGroup`) so that an update's per-operation overhead is paid once
+for all. A run setting rather than a grouping of a ``-m seed=...`` sweep's jobs: Hydra's launchers
+run each job on its own, and grouping them would take a launcher of our own; a sweep over
+``seeds`` lists (``-m 'seeds=[0,1],[2,3]'``) groups as it is told. A single run is a group of one,
+so there is one code path; the loop reads per run, the update is the group's.
 
 One process writes a run directory at a time (:func:`dynarm.rundir.writer`). Ctrl-C, SIGTERM and
 a write the machine refuses (a full disk, a file-size limit) end with one line saying where the
