@@ -137,7 +137,7 @@ def test_bad_seeds_are_refused_before_anything_is_written(tmp_path, args, match)
 
 
 @pytest.mark.parametrize("algo, hp", [("sac", {}), ("sac", {"policy_frequency": 2, "critic_layer_norm": True}),
-                                      ("ddpg", {}), ("ddpg", {"policy_frequency": 2})])
+                                      ("ddpg", {}), ("ddpg", {"policy_frequency": 2, "twin_critics": False})])
 def test_an_agent_updated_in_a_group_is_the_agent_updated_alone(algo, hp):
     """AgentGroup: an agent's weights, optimizer state and metrics after updates beside others
     (some of which sit some updates out) are those of the same updates alone."""

@@ -75,12 +75,17 @@ class EnsembleMLP(nn.Module):
         norms = (list(self.norm_weights), list(self.norm_biases)) if self.layer_norm else ([], [])
         return list(self.weights), list(self.biases), *norms
 
-    def run(self, h: torch.Tensor, params: tuple[list[torch.Tensor], ...]) -> torch.Tensor:
+    def run(self, h: torch.Tensor, params: tuple[list[torch.Tensor], ...], nets: int = 1) -> torch.Tensor:
         """This net's layers with parameters ``params`` (as :meth:`parameter_lists` orders them,
-        any number of members stacked along dim 0) on ``h`` (members, B, in)."""
+        ``nets`` nets' members stacked along dim 0) on ``h`` (members, B, in)."""
         weights, biases, norm_weights, norm_biases = params
         for i, (w, b) in enumerate(zip(weights, biases)):
-            h = torch.baddbmm(b, h, w)
+            if nets > 1 and self.n == 1 and w.shape[-1] == 1:
+                # One member with one output column: alone, the product takes another kernel (and
+                # rounds otherwise) than as one of several, so each net takes its own here.
+                h = torch.cat([torch.baddbmm(*x) for x in zip(b.split(1), h.split(1), w.split(1))])
+            else:
+                h = torch.baddbmm(b, h, w)
             if i < len(weights) - 1:
                 if self.layer_norm:
                     h = torch.addcmul(norm_biases[i], F.layer_norm(h, h.shape[-1:], eps=LN_EPS), norm_weights[i])
@@ -106,5 +111,5 @@ class Stack:
         """(K, B, in), agent k's input shared by its n members -> (K, n, B, out)."""
         K, B, n = x.shape[0], x.shape[1], self.net.n
         h = x.unsqueeze(1).expand(K, n, B, x.shape[2]).reshape(K * n, B, x.shape[2])
-        out = self.net.run(h, self.params)
+        out = self.net.run(h, self.params, self.k)
         return out.view(K, n, B, out.shape[-1])
