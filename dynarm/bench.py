@@ -468,15 +468,17 @@ def bench_train_group(task: str, episodes: int, threads: list[int], agents: list
 
 
 def print_train_group(rows: list[dict]) -> None:
-    """The table of bench_train_group, in markdown; ``in all`` ratios against K = 1 at that thread count."""
-    print("| threads | agents K | env steps/s per agent | updates/s per agent | agent updates/s in all "
-          "| agent env steps/s in all (loop) | in all / K=1 | wall s (build included) |")
-    print("|---|---|---|---|---|---|---|---|")
+    """The table of bench_train_group, in markdown; the ``/ K=1`` ratios against K = 1 at that thread count."""
+    print("| threads | agents K | env steps/s per agent | updates/s per agent | agent updates/s in all | / K=1 "
+          "| agent env steps/s in all (loop) | / K=1 | wall s (build included) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         one = next((x for x in rows if x["threads"] == r["threads"] and x["agents"] == 1), None)
-        ratio = f"{r['loop_steps_per_s'] / one['loop_steps_per_s']:.2f}" if one else "—"
-        print(f"| {r['threads']} | {r['agents']} | {r['env_steps_per_s']:.0f} | {r['updates_per_s']:.0f} "
-              f"| {r['agents'] * r['updates_per_s']:.0f} | {r['loop_steps_per_s']:.0f} | {ratio} | {r['wall_s']:.0f} |")
+        ups = r["agents"] * r["updates_per_s"]
+        up_ratio = f"{ups / one['updates_per_s']:.2f}" if one and one["updates_per_s"] else "—"
+        loop_ratio = f"{r['loop_steps_per_s'] / one['loop_steps_per_s']:.2f}" if one else "—"
+        print(f"| {r['threads']} | {r['agents']} | {r['env_steps_per_s']:.0f} | {r['updates_per_s']:.0f} | {ups:.0f} "
+              f"| {up_ratio} | {r['loop_steps_per_s']:.0f} | {loop_ratio} | {r['wall_s']:.0f} |")
 
 
 # ---------------------------------------------------------------------------- startup
@@ -596,7 +598,10 @@ def main(argv: list[str] | None = None) -> int:
     if a.what == "train" and a.agents:
         print(f"{a.task}, {a.episodes} episodes of improved SAC per agent, updates_per_step 1, learning_starts "
               f"{a.learning_starts}, recording, eager env steps; agents trained side by side in one process")
-        print_train_group(bench_train_group(a.task, a.episodes, a.threads, a.agents, a.learning_starts))
+        rows = bench_train_group(a.task, a.episodes, a.threads, a.agents, a.learning_starts)
+        if not all(r["updates"] for r in rows):
+            raise SystemExit("error: a group made no updates: use more --episodes or a smaller --learning-starts")
+        print_train_group(rows)
         return 0
     if a.what == "train":
         if len(a.threads) != 1:
