@@ -126,17 +126,18 @@ def mutants(session: nox.Session) -> None:
     tally, survivors = _mutant_tally(scratch / "mutants")
     for name in survivors:
         session.run("mutmut", "show", name, silent=False)
-    session.log(f"{'module':<28} {'tried':>6} {'killed':>6} {'survived':>8}")
+    session.log(f"{'module':<28} {'tried':>6} {'killed':>6} {'survived':>8} {'no test':>8}")
     for module in sorted(tally):
         t = tally[module]
-        session.log(f"{module:<28} {t['tried']:>6} {t['killed']:>6} {t['survived']:>8}")
+        session.log(f"{module:<28} {t['tried']:>6} {t['killed']:>6} {t['survived']:>8} {t['no test']:>8}")
     session.log(f"{len(survivors)} surviving mutants" + (": " + " ".join(survivors) if survivors else ""))
 
 
 def _mutant_tally(mutants_dir: Path) -> tuple[dict[str, Counter], list[str]]:
-    """Per module (dotted name): mutants tried (given a verdict), killed, survived (a verdict other than
-    killed: survived, no covering test, timeout...); and the surviving mutants' names. From the exit codes
-    mutmut keeps in ``<module>.py.meta`` (1 or 3: a test failed, killed; None: not run this time)."""
+    """Per module (dotted name): mutants tried (run against a covering test), killed, survived (a verdict
+    other than killed: survived, timeout...), and "no test" (in a function none of the fast tests runs,
+    so never tried); and the surviving mutants' names. From the exit codes mutmut keeps in
+    ``<module>.py.meta`` (1 or 3: a test failed, killed; 33: no covering test; None: not run this time)."""
     tally: dict[str, Counter] = {}
     survivors = []
     for meta in sorted(mutants_dir.rglob("*.py.meta")):
@@ -145,6 +146,9 @@ def _mutant_tally(mutants_dir: Path) -> tuple[dict[str, Counter], list[str]]:
             if code is None:
                 continue
             t = tally.setdefault(module, Counter())
+            if code == 33:
+                t["no test"] += 1
+                continue
             t["tried"] += 1
             if code in (1, 3):
                 t["killed"] += 1

@@ -493,3 +493,46 @@ def test_suite_scenarios_are_the_recorded_ones(name):
         x = s[key].numpy().reshape(6, -1)
         assert s[key].dtype == torch.float64
         assert (x * np.arange(1, x.shape[1] + 1)).sum(1).tolist() == pytest.approx(sums, abs=1e-8), key
+
+
+# ------------------------------------------------------------------------- statistics: inputs and edges
+def test_statistics_read_none_as_a_missing_value():
+    # scores arrive as lists with None for a run without the metric: None is NaN (float dtype), not an error
+    assert stats.iqm([1.0, None, 3.0, 5.0]) == 3.0  # finite 1, 3, 5: trim_mean cuts int(0.75) = 0 each end
+    assert all(math.isnan(v) for v in stats.stratified_bootstrap_ci([1.0, None, 3.0], reps=5))
+    assert stats.probability_of_improvement([[1.0, None]], [[0.0]], reps=5)[0] == 0.5  # NaN beats nothing
+    assert stats.probability_of_improvement([[1.0]], [[0.0, None]], reps=5)[0] == 0.5
+    smoothed = stats.smooth([1.0, None], 1)
+    assert smoothed[0] == 1.0 and math.isnan(smoothed[1])
+
+
+def test_iqm_of_nothing_finite_is_nan_without_a_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # scipy warns on an empty sample; iqm must not ask it
+        assert math.isnan(stats.iqm([np.nan, np.inf]))
+
+
+def test_probability_of_improvement_is_undefined_when_a_task_has_no_runs():
+    # other tasks with two runs each must not make the empty one resampled (or averaged in)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = stats.probability_of_improvement([[1.0, 2.0], []], [[0.0, 1.0], [1.0, 2.0]], reps=5)
+    assert all(math.isnan(v) for v in got)
+
+
+def test_smooth_differences_are_exact_for_small_values():
+    # the running sum starts at 0: values far below 1 keep their digits (a start of 1 would round them away)
+    e = 2.0**-70  # powers of two: every sum and halving below is exact
+    assert stats.smooth([e, 3 * e], 1).tolist() == [e, 3 * e]
+    assert stats.smooth([e, 3 * e], 2).tolist() == [e, 2 * e]
+
+
+def test_convergence_boundaries_hand_values():
+    # a deviation of exactly band + 1e-12 (the slack for rounding) still counts as inside:
+    # range 1, band (1 - 1e-12) x 1, first point 1 from the final level 0
+    at_slack = stats.convergence_episode(list(range(5)), [1.0, 0.0, 0.0, 0.0, 0.0],
+                                         stats.ConvergenceParams(window=1, band=1.0 - 1e-12))
+    assert at_slack["episode"] == 0
+    # settling exactly at the start of the last window (window 1: the last episode) is converged
+    last = stats.convergence_episode(list(range(10, 15)), [0.0, 0.0, 0.0, 0.0, 10.0], stats.ConvergenceParams(window=1))
+    assert last == {"episode": 14, "final_level": 10.0, "band": 1.0, "window": 1}
