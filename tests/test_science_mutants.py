@@ -536,3 +536,102 @@ def test_convergence_boundaries_hand_values():
     # settling exactly at the start of the last window (window 1: the last episode) is converged
     last = stats.convergence_episode(list(range(10, 15)), [0.0, 0.0, 0.0, 0.0, 10.0], stats.ConvergenceParams(window=1))
     assert last == {"episode": 14, "final_level": 10.0, "band": 1.0, "window": 1}
+
+
+# ------------------------------------------------------------------------- the step kernels: look-ahead, limits
+def _mid_arm():
+    from dynarm import arm
+
+    q = ((arm.Q_MIN + arm.Q_MAX) / 2).float()[None]
+    frames = arm.forward_kinematics(q)
+    return q, frames, arm.ee_position(frames)[0]
+
+
+def test_plan_moves_the_field_cylinders_by_their_look_ahead():
+    from dynarm import arm
+    from dynarm.task import field, kernels
+
+    cfg = _kernel_cfg(guide="field")
+    q, frames, tip = _mid_arm()
+    # a cylinder 0.2 m beside the tip's surface, coming at 1 m/s: only 0.1 s later is it inside the field's d0
+    pos = torch.stack([tip + torch.tensor([0.075 + 0.2, 0.0, 0.0]), torch.tensor([2.0, 2.0, float(tip[2])])])[None]
+    vel = torch.tensor([[[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]])
+    target = (tip + torch.tensor([0.0, 0.0, -0.2]))[None]
+    lookahead = field.FieldParams().lookahead
+    ahead = field.field_velocity(frames, target, pos + lookahead * vel, cfg, field.FieldParams())
+    assert not torch.allclose(ahead, field.field_velocity(frames, target, pos, cfg, field.FieldParams()), atol=1e-3)
+    q_min, q_max = arm.Q_MIN.float(), arm.Q_MAX.float()
+    # rate 0: the executed step is the field's velocity alone
+    _, _, q_next, qdot = kernels.plan(frames, q, torch.zeros(1, 6), target, torch.zeros(1), torch.eye(3)[None],
+                                      q_min, q_max, pos, vel, cfg=cfg)
+    assert torch.allclose(qdot, ahead, atol=1e-5)
+
+
+def test_plan_clips_the_step_to_each_joints_limits():
+    from dynarm import arm
+    from dynarm.task import kernels
+
+    cfg = _kernel_cfg(guidance=False)
+    q_min, q_max = arm.Q_MIN.float(), arm.Q_MAX.float()
+    q, frames, tip = _mid_arm()
+    q = q.clone()
+    q[0, 0], q[0, 1] = q_min[0], q_max[1]  # two joints at opposite limits, pushed further out
+    frames = arm.forward_kinematics(q)
+    action = torch.tensor([[-1.0, 1.0, 0.0, 0.0, 0.0, 0.0]])
+    pos = torch.tensor([[[2.0, 2.0, 0.3], [-2.0, 2.0, 0.3]]])
+    _, _, q_next, qdot = kernels.plan(frames, q, action, tip[None], torch.ones(1), torch.eye(3)[None], q_min, q_max,
+                                      pos, torch.zeros(1, 2, 3), cfg=cfg)
+    assert q_next[0].tolist() == q[0].tolist() and qdot.abs().max() == 0.0
+
+
+# ------------------------------------------------------------------------- geometry: caps, dtype, slabs
+def _dense_capsule_cylinder_distance(seg, seg_radii, centre, radius, half_height, samples=20001):
+    """min over densely sampled capsule axes of the exact finite-cylinder SDF, minus the capsule radii (C, M)."""
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+    out = np.empty((seg.shape[0], centre.shape[0]))
+    for c, (a, b) in enumerate(seg):
+        pts = a + t * (b - a)
+        for m, cen in enumerate(centre):
+            rel = pts - cen
+            dr = np.hypot(rel[:, 0], rel[:, 1]) - radius
+            dz = np.abs(rel[:, 2]) - half_height
+            sdf = np.hypot(np.maximum(dr, 0), np.maximum(dz, 0)) + np.minimum(np.maximum(dr, dz), 0)
+            out[c, m] = sdf.min() - seg_radii[c]
+    return out
+
+
+def test_obstacle_distances_reach_the_cylinders_caps():
+    from dynarm import arm
+    from dynarm.config import load_task_config
+
+    cfg = load_task_config("DynArmEnv2")
+    q = ((arm.Q_MIN + arm.Q_MAX) / 2)[None]
+    frames = arm.forward_kinematics(q)
+    seg = arm.capsule_segments(frames)[0].numpy()
+    lowest = seg[..., 2].min()
+    r, h = cfg["obstacles"]["radius"], cfg["obstacles"]["height"]
+    # one cylinder straight below the arm's lowest axis point (its cap is nearest), one beside the arm
+    low = seg.reshape(-1, 3)[seg.reshape(-1, 3)[:, 2].argmin()]
+    centres = np.array([[low[0], low[1], lowest - 0.1 - h / 2], [low[0] + 0.3, low[1], low[2]]])
+    got = geometry.obstacle_distances(frames, torch.as_tensor(centres)[None], cfg)[0].numpy()
+    want = _dense_capsule_cylinder_distance(seg, arm.CAPSULE_RADII.numpy(), centres, r, h / 2)
+    assert got == pytest.approx(want, abs=2e-4)
+
+
+def test_d_obs_keeps_the_frames_dtype():
+    from dynarm import arm
+    from dynarm.config import load_task_config
+
+    cfg = load_task_config("DynArmEnv2")
+    q = ((arm.Q_MIN + arm.Q_MAX) / 2)[None]
+    pos = torch.tensor([[[0.5, 0.2, 0.3], [0.4, -0.3, 0.3]]])
+    for dtype in (torch.float32, torch.float64):
+        frames = arm.forward_kinematics(q.to(dtype))
+        assert geometry.d_obs(frames, pos.to(dtype), cfg).dtype == dtype
+        assert geometry.obstacle_distances(frames, pos.to(dtype), cfg).dtype == dtype
+
+
+def test_table_slabs_leave_out_a_slab_of_no_width_in_x():
+    # an opening as wide as the table in x leaves only the slabs beside it in y
+    table = {"x": [-0.5, 0.5], "y": [-1.0, 1.0], "top_z": 0.0, "thickness": 0.1, "hole_half_width": 0.5}
+    assert geometry.table_slabs(table) == [((0.0, 0.75, -0.05), (0.5, 0.25, 0.05)), ((0.0, -0.75, -0.05), (0.5, 0.25, 0.05))]
