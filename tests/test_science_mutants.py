@@ -635,3 +635,104 @@ def test_table_slabs_leave_out_a_slab_of_no_width_in_x():
     # an opening as wide as the table in x leaves only the slabs beside it in y
     table = {"x": [-0.5, 0.5], "y": [-1.0, 1.0], "top_z": 0.0, "thickness": 0.1, "hole_half_width": 0.5}
     assert geometry.table_slabs(table) == [((0.0, 0.75, -0.05), (0.5, 0.25, 0.05)), ((0.0, -0.75, -0.05), (0.5, 0.25, 0.05))]
+
+
+# ------------------------------------------------------------------------- the suite: its file, paper cfg, generator
+_SUITE_HEAD = "version: 3\ntrials: 5\nstarts: {near: [-0.338, 0.871, -0.454, -1.369, 1.273, 0.0], far: [-0.469, 0.797, -0.469, -1.357, 1.282, 0.0]}\n"
+
+
+def _suite_file(tmp_path, sets: str, head: str = _SUITE_HEAD, nominal="[0.10, -0.35, 0.30]"):
+    path = tmp_path / "suite.yaml"
+    path.write_text(f"{head}nominal_target: {nominal}\nsets:\n{sets}")
+    return path
+
+
+def test_suite_file_errors_name_what_is_wrong(tmp_path):
+    from dynarm.config import ConfigError
+    from dynarm.task.suite import get_set, load_suite
+
+    cases = [("version: 1\nsets: [\n", r"suite.yaml: not a readable suite file \(ParserError\)$"),
+             ("- a list\n", r"suite.yaml: a suite file needs version, trials, starts, nominal_target and sets$"),
+             ("version: 1\nsets: {}\n", r"suite.yaml: a suite file needs version, trials, starts, nominal_target and sets$")]
+    for text, message in cases:
+        (tmp_path / "suite.yaml").write_text(text)
+        with pytest.raises(ConfigError, match=message):
+            load_suite(tmp_path / "suite.yaml")
+    with pytest.raises(ConfigError, match=r"set 'x' needs a kind, one of paper, crossing, scattered$"):
+        load_suite(_suite_file(tmp_path, "  x: {kind: spiral}\n"))
+    with pytest.raises(ConfigError, match=r"set 'x' names start 'mid'; known: near, far$"):
+        load_suite(_suite_file(tmp_path, "  x: {kind: paper, start: mid}\n"))
+    with pytest.raises(ConfigError, match=r"unknown scenario set 'nope'; the suite has: paper, crossing, fast, scattered"):
+        get_set("nope", _kernel_cfg())
+
+
+def test_paper_set_puts_its_own_parameters_in_the_tasks_eval_block(tmp_path):
+    import copy
+
+    from dynarm.config import load_task_config
+    from dynarm.task.scenarios import make_scenarios
+    from dynarm.task.suite import get_set
+
+    path = _suite_file(tmp_path, "  p: {kind: paper, seed: 7, start: far, start_half_range: 0.2, target_half_range: "
+                                 "[0.1, 0.02, 0.03], obstacle_offset: 0.1, speed: [0.2, 0.3]}\n", nominal="[0.12, -0.3, 0.28]")
+    cfg = load_task_config("DynArmEnv2", {"dynamic_obstacles": False})
+    before = copy.deepcopy(cfg)
+    got = get_set("p", cfg, path)(range(4))
+    assert cfg == before  # the caller's config is not touched
+    by_hand = copy.deepcopy(cfg)
+    by_hand["dynamic_obstacles"] = True
+    by_hand["start"]["q"] = [-0.469, 0.797, -0.469, -1.357, 1.282, 0.0]
+    by_hand["target"]["nominal"] = [0.12, -0.3, 0.28]
+    by_hand["eval"].update(scenario_seed=7, start_half_range=0.2, target_half_range=[0.1, 0.02, 0.03],
+                           obstacle_offset=0.1, speed=[0.2, 0.3])
+    want = make_scenarios(by_hand, range(4))
+    assert all(torch.equal(got[k], want[k]) for k in want)
+    assert float(got["obstacle_vel"].norm(dim=-1).min()) >= 0.2 - 1e-12  # moving, at the set's speeds
+
+
+def test_set_describes_itself_with_a_copy_of_its_parameters():
+    from dynarm.config import load_task_config
+    from dynarm.task.suite import get_set
+
+    s = get_set("paper", load_task_config("DynArmEnv2"))
+    d = s.describe()
+    assert d == {"name": "paper", "suite_version": 1, "seed": 20250416, "hash": s.digest, "params": s.params}
+    d["params"]["speed"].append(9.0)
+    assert s.params["speed"] == [0.03, 0.15]
+
+
+_CROSSING = ("kind: crossing, seed: 5, start: {start}, start_half_range: {half}, target_half_range: [0.05, 0.05, 0.0], "
+             "cross_at: [0.2, 0.8], tip_speed: 0.55, cross_delay: {delay}, speed: [0.05, 0.15], heading_spread: 0.5")
+
+
+def test_generator_reads_integer_starts_and_clips_candidates_to_both_limits(tmp_path):
+    from dynarm import arm
+    from dynarm.task.suite import get_set
+
+    head = _SUITE_HEAD.replace("far:", "whole: [0, 1, 0, -1, 1, 0], top: [3.1, 1.4, 3.8, 1.5, 1.5, 6.2], far:")
+    sets = "".join(f"  {n}: {{{_CROSSING.format(start=s, half=h, delay='[0.5, 2.5]')}}}\n"
+                   for n, s, h in (("ints", "whole", 0.05), ("floats", "near", 0.05), ("top", "top", 0.5)))
+    sets = sets.replace("start: near", "start: wholef")
+    head = head.replace("far:", "wholef: [0.0, 1.0, 0.0, -1.0, 1.0, 0.0], far:")
+    path = _suite_file(tmp_path, sets, head=head)
+    cfg = _kernel_cfg()
+    ints, floats = get_set("ints", cfg, path)(range(2)), get_set("floats", cfg, path)(range(2))
+    assert all(torch.equal(ints[k], floats[k]) for k in ints) and ints["q0"].dtype == torch.float64
+    q0 = get_set("top", cfg, path)(range(3))["q0"]
+    assert bool((q0 <= arm.Q_MAX).all()) and bool((q0 >= arm.Q_MIN).all())
+    assert bool((q0 == arm.Q_MAX).any())  # a start 0.05 below the limits +- 0.5: some candidates clipped
+
+
+def test_crossing_cylinders_start_on_the_path_when_they_would_cross_before_time_zero(tmp_path):
+    from dynarm import arm
+    from dynarm.task.suite import get_set
+
+    path = _suite_file(tmp_path, f"  early: {{{_CROSSING.format(start='near', half=0.0, delay='[-9.0, -8.0]')}}}\n")
+    s = get_set("early", _kernel_cfg(), path)(range(3))
+    q_near = torch.tensor([[-0.338, 0.871, -0.454, -1.369, 1.273, 0.0]], dtype=torch.float64)
+    tip = arm.ee_position(arm.forward_kinematics(q_near))[0, :2].numpy()
+    for target, pos in zip(s["target"].numpy(), s["obstacle_pos"].numpy()):
+        along = target[:2] - tip
+        for c in pos[:, :2]:  # the crossing time is clipped to 0: each centre is its crossing point, on the path
+            rel = c - tip
+            assert abs(along[0] * rel[1] - along[1] * rel[0]) / np.hypot(*along) == pytest.approx(0.0, abs=1e-12)
