@@ -6,6 +6,7 @@ are written out here (numbers, or numpy/math formulas), never computed by the co
 from __future__ import annotations
 
 import math
+import os
 import warnings
 
 import numpy as np
@@ -736,3 +737,17 @@ def test_crossing_cylinders_start_on_the_path_when_they_would_cross_before_time_
         for c in pos[:, :2]:  # the crossing time is clipped to 0: each centre is its crossing point, on the path
             rel = c - tip
             assert abs(along[0] * rel[1] - along[1] * rel[0]) / np.hypot(*along) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_compiled_kernels_are_cached_under_the_users_cache_dir(monkeypatch):
+    from dynarm.task import kernels
+
+    monkeypatch.delenv("TORCHINDUCTOR_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", "/x/cache")
+    assert kernels.use_user_cache() == "/x/cache/dynarm/inductor" == os.environ["TORCHINDUCTOR_CACHE_DIR"]
+    monkeypatch.delenv("TORCHINDUCTOR_CACHE_DIR")
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", "/home/u")
+    assert kernels.use_user_cache() == "/home/u/.cache/dynarm/inductor"
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", "/mine")
+    assert kernels.use_user_cache() == "/mine"  # one already named is kept
