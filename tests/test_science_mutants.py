@@ -751,3 +751,18 @@ def test_compiled_kernels_are_cached_under_the_users_cache_dir(monkeypatch):
     assert kernels.use_user_cache() == "/home/u/.cache/dynarm/inductor"
     monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", "/mine")
     assert kernels.use_user_cache() == "/mine"  # one already named is kept
+
+
+def test_valid_keeps_cylinders_apart_and_off_the_target_within_the_episode():
+    from dynarm.task.suite import get_set
+
+    s = get_set("crossing", _kernel_cfg())  # radius 0.075, horizon 100 x 0.04 s = 4 s
+    target = np.array([0.0, 0.0, 0.3])
+    far = [5.0, 5.0, 0.3]
+    pos = np.array([[[2 * 0.075 + 0.02, 3.0, 0.3], [0.0, 3.0, 0.3]],  # apart by exactly 2 r + APART
+                    [[0.075 + 0.05, 0.0, 0.3], far],  # at exactly r + TARGET_CLEARANCE from the target, still
+                    [[-8.0, 0.0, 0.3], far],  # over the target only at t = 8 s, after the episode
+                    [[-0.5, 0.0, 0.3], far]])  # over it at t = 0.5 s, gone at 1 s
+    vel = np.zeros((4, 2, 3))
+    vel[2:, 0, 0] = 1.0
+    assert s._valid(pos, vel, target).tolist() == [True, True, True, False]
