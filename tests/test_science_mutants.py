@@ -6,6 +6,7 @@ are written out here (numbers, or numpy/math formulas), never computed by the co
 from __future__ import annotations
 
 import math
+import os
 import warnings
 
 import numpy as np
@@ -493,3 +494,275 @@ def test_suite_scenarios_are_the_recorded_ones(name):
         x = s[key].numpy().reshape(6, -1)
         assert s[key].dtype == torch.float64
         assert (x * np.arange(1, x.shape[1] + 1)).sum(1).tolist() == pytest.approx(sums, abs=1e-8), key
+
+
+# ------------------------------------------------------------------------- statistics: inputs and edges
+def test_statistics_read_none_as_a_missing_value():
+    # scores arrive as lists with None for a run without the metric: None is NaN (float dtype), not an error
+    assert stats.iqm([1.0, None, 3.0, 5.0]) == 3.0  # finite 1, 3, 5: trim_mean cuts int(0.75) = 0 each end
+    assert all(math.isnan(v) for v in stats.stratified_bootstrap_ci([1.0, None, 3.0], reps=5))
+    assert stats.probability_of_improvement([[1.0, None]], [[0.0]], reps=5)[0] == 0.5  # NaN beats nothing
+    assert stats.probability_of_improvement([[1.0]], [[0.0, None]], reps=5)[0] == 0.5
+    smoothed = stats.smooth([1.0, None], 1)
+    assert smoothed[0] == 1.0 and math.isnan(smoothed[1])
+
+
+def test_iqm_of_nothing_finite_is_nan_without_a_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # scipy warns on an empty sample; iqm must not ask it
+        assert math.isnan(stats.iqm([np.nan, np.inf]))
+
+
+def test_probability_of_improvement_is_undefined_when_a_task_has_no_runs():
+    # other tasks with two runs each must not make the empty one resampled (or averaged in)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = stats.probability_of_improvement([[1.0, 2.0], []], [[0.0, 1.0], [1.0, 2.0]], reps=5)
+    assert all(math.isnan(v) for v in got)
+
+
+def test_smooth_differences_are_exact_for_small_values():
+    # the running sum starts at 0: values far below 1 keep their digits (a start of 1 would round them away)
+    e = 2.0**-70  # powers of two: every sum and halving below is exact
+    assert stats.smooth([e, 3 * e], 1).tolist() == [e, 3 * e]
+    assert stats.smooth([e, 3 * e], 2).tolist() == [e, 2 * e]
+
+
+def test_convergence_boundaries_hand_values():
+    # a deviation of exactly band + 1e-12 (the slack for rounding) still counts as inside:
+    # range 1, band (1 - 1e-12) x 1, first point 1 from the final level 0
+    at_slack = stats.convergence_episode(list(range(5)), [1.0, 0.0, 0.0, 0.0, 0.0],
+                                         stats.ConvergenceParams(window=1, band=1.0 - 1e-12))
+    assert at_slack["episode"] == 0
+    # settling exactly at the start of the last window (window 1: the last episode) is converged
+    last = stats.convergence_episode(list(range(10, 15)), [0.0, 0.0, 0.0, 0.0, 10.0], stats.ConvergenceParams(window=1))
+    assert last == {"episode": 14, "final_level": 10.0, "band": 1.0, "window": 1}
+
+
+# ------------------------------------------------------------------------- the step kernels: look-ahead, limits
+def _mid_arm():
+    from dynarm import arm
+
+    q = ((arm.Q_MIN + arm.Q_MAX) / 2).float()[None]
+    frames = arm.forward_kinematics(q)
+    return q, frames, arm.ee_position(frames)[0]
+
+
+def test_plan_moves_the_field_cylinders_by_their_look_ahead():
+    from dynarm import arm
+    from dynarm.task import field, kernels
+
+    cfg = _kernel_cfg(guide="field")
+    q, frames, tip = _mid_arm()
+    # a cylinder 0.2 m beside the tip's surface, coming at 1 m/s: only 0.1 s later is it inside the field's d0
+    pos = torch.stack([tip + torch.tensor([0.075 + 0.2, 0.0, 0.0]), torch.tensor([2.0, 2.0, float(tip[2])])])[None]
+    vel = torch.tensor([[[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]])
+    target = (tip + torch.tensor([0.0, 0.0, -0.2]))[None]
+    lookahead = field.FieldParams().lookahead
+    ahead = field.field_velocity(frames, target, pos + lookahead * vel, cfg, field.FieldParams())
+    assert not torch.allclose(ahead, field.field_velocity(frames, target, pos, cfg, field.FieldParams()), atol=1e-3)
+    q_min, q_max = arm.Q_MIN.float(), arm.Q_MAX.float()
+    # rate 0: the executed step is the field's velocity alone
+    _, _, q_next, qdot = kernels.plan(frames, q, torch.zeros(1, 6), target, torch.zeros(1), torch.eye(3)[None],
+                                      q_min, q_max, pos, vel, cfg=cfg)
+    assert torch.allclose(qdot, ahead, atol=1e-5)
+
+
+def test_plan_clips_the_step_to_each_joints_limits():
+    from dynarm import arm
+    from dynarm.task import kernels
+
+    cfg = _kernel_cfg(guidance=False)
+    q_min, q_max = arm.Q_MIN.float(), arm.Q_MAX.float()
+    q, frames, tip = _mid_arm()
+    q = q.clone()
+    q[0, 0], q[0, 1] = q_min[0], q_max[1]  # two joints at opposite limits, pushed further out
+    frames = arm.forward_kinematics(q)
+    action = torch.tensor([[-1.0, 1.0, 0.0, 0.0, 0.0, 0.0]])
+    pos = torch.tensor([[[2.0, 2.0, 0.3], [-2.0, 2.0, 0.3]]])
+    _, _, q_next, qdot = kernels.plan(frames, q, action, tip[None], torch.ones(1), torch.eye(3)[None], q_min, q_max,
+                                      pos, torch.zeros(1, 2, 3), cfg=cfg)
+    assert q_next[0].tolist() == q[0].tolist() and qdot.abs().max() == 0.0
+
+
+# ------------------------------------------------------------------------- geometry: caps, dtype, slabs
+def _dense_capsule_cylinder_distance(seg, seg_radii, centre, radius, half_height, samples=20001):
+    """min over densely sampled capsule axes of the exact finite-cylinder SDF, minus the capsule radii (C, M)."""
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+    out = np.empty((seg.shape[0], centre.shape[0]))
+    for c, (a, b) in enumerate(seg):
+        pts = a + t * (b - a)
+        for m, cen in enumerate(centre):
+            rel = pts - cen
+            dr = np.hypot(rel[:, 0], rel[:, 1]) - radius
+            dz = np.abs(rel[:, 2]) - half_height
+            sdf = np.hypot(np.maximum(dr, 0), np.maximum(dz, 0)) + np.minimum(np.maximum(dr, dz), 0)
+            out[c, m] = sdf.min() - seg_radii[c]
+    return out
+
+
+def test_obstacle_distances_reach_the_cylinders_caps():
+    from dynarm import arm
+    from dynarm.config import load_task_config
+
+    cfg = load_task_config("DynArmEnv2")
+    q = ((arm.Q_MIN + arm.Q_MAX) / 2)[None]
+    frames = arm.forward_kinematics(q)
+    seg = arm.capsule_segments(frames)[0].numpy()
+    lowest = seg[..., 2].min()
+    r, h = cfg["obstacles"]["radius"], cfg["obstacles"]["height"]
+    # one cylinder straight below the arm's lowest axis point (its cap is nearest), one beside the arm
+    low = seg.reshape(-1, 3)[seg.reshape(-1, 3)[:, 2].argmin()]
+    centres = np.array([[low[0], low[1], lowest - 0.1 - h / 2], [low[0] + 0.3, low[1], low[2]]])
+    got = geometry.obstacle_distances(frames, torch.as_tensor(centres)[None], cfg)[0].numpy()
+    want = _dense_capsule_cylinder_distance(seg, arm.CAPSULE_RADII.numpy(), centres, r, h / 2)
+    assert got == pytest.approx(want, abs=2e-4)
+
+
+def test_d_obs_keeps_the_frames_dtype():
+    from dynarm import arm
+    from dynarm.config import load_task_config
+
+    cfg = load_task_config("DynArmEnv2")
+    q = ((arm.Q_MIN + arm.Q_MAX) / 2)[None]
+    pos = torch.tensor([[[0.5, 0.2, 0.3], [0.4, -0.3, 0.3]]])
+    for dtype in (torch.float32, torch.float64):
+        frames = arm.forward_kinematics(q.to(dtype))
+        assert geometry.d_obs(frames, pos.to(dtype), cfg).dtype == dtype
+        assert geometry.obstacle_distances(frames, pos.to(dtype), cfg).dtype == dtype
+
+
+def test_table_slabs_leave_out_a_slab_of_no_width_in_x():
+    # an opening as wide as the table in x leaves only the slabs beside it in y
+    table = {"x": [-0.5, 0.5], "y": [-1.0, 1.0], "top_z": 0.0, "thickness": 0.1, "hole_half_width": 0.5}
+    assert geometry.table_slabs(table) == [((0.0, 0.75, -0.05), (0.5, 0.25, 0.05)), ((0.0, -0.75, -0.05), (0.5, 0.25, 0.05))]
+
+
+# ------------------------------------------------------------------------- the suite: its file, paper cfg, generator
+_SUITE_HEAD = "version: 3\ntrials: 5\nstarts: {near: [-0.338, 0.871, -0.454, -1.369, 1.273, 0.0], far: [-0.469, 0.797, -0.469, -1.357, 1.282, 0.0]}\n"
+
+
+def _suite_file(tmp_path, sets: str, head: str = _SUITE_HEAD, nominal="[0.10, -0.35, 0.30]"):
+    path = tmp_path / "suite.yaml"
+    path.write_text(f"{head}nominal_target: {nominal}\nsets:\n{sets}")
+    return path
+
+
+def test_suite_file_errors_name_what_is_wrong(tmp_path):
+    from dynarm.config import ConfigError
+    from dynarm.task.suite import get_set, load_suite
+
+    cases = [("version: 1\nsets: [\n", r"suite.yaml: not a readable suite file \(ParserError\)$"),
+             ("- a list\n", r"suite.yaml: a suite file needs version, trials, starts, nominal_target and sets$"),
+             ("version: 1\nsets: {}\n", r"suite.yaml: a suite file needs version, trials, starts, nominal_target and sets$")]
+    for text, message in cases:
+        (tmp_path / "suite.yaml").write_text(text)
+        with pytest.raises(ConfigError, match=message):
+            load_suite(tmp_path / "suite.yaml")
+    with pytest.raises(ConfigError, match=r"set 'x' needs a kind, one of paper, crossing, scattered$"):
+        load_suite(_suite_file(tmp_path, "  x: {kind: spiral}\n"))
+    with pytest.raises(ConfigError, match=r"set 'x' names start 'mid'; known: near, far$"):
+        load_suite(_suite_file(tmp_path, "  x: {kind: paper, start: mid}\n"))
+    with pytest.raises(ConfigError, match=r"unknown scenario set 'nope'; the suite has: paper, crossing, fast, scattered"):
+        get_set("nope", _kernel_cfg())
+
+
+def test_paper_set_puts_its_own_parameters_in_the_tasks_eval_block(tmp_path):
+    import copy
+
+    from dynarm.config import load_task_config
+    from dynarm.task.scenarios import make_scenarios
+    from dynarm.task.suite import get_set
+
+    path = _suite_file(tmp_path, "  p: {kind: paper, seed: 7, start: far, start_half_range: 0.2, target_half_range: "
+                                 "[0.1, 0.02, 0.03], obstacle_offset: 0.1, speed: [0.2, 0.3]}\n", nominal="[0.12, -0.3, 0.28]")
+    cfg = load_task_config("DynArmEnv2", {"dynamic_obstacles": False})
+    before = copy.deepcopy(cfg)
+    got = get_set("p", cfg, path)(range(4))
+    assert cfg == before  # the caller's config is not touched
+    by_hand = copy.deepcopy(cfg)
+    by_hand["dynamic_obstacles"] = True
+    by_hand["start"]["q"] = [-0.469, 0.797, -0.469, -1.357, 1.282, 0.0]
+    by_hand["target"]["nominal"] = [0.12, -0.3, 0.28]
+    by_hand["eval"].update(scenario_seed=7, start_half_range=0.2, target_half_range=[0.1, 0.02, 0.03],
+                           obstacle_offset=0.1, speed=[0.2, 0.3])
+    want = make_scenarios(by_hand, range(4))
+    assert all(torch.equal(got[k], want[k]) for k in want)
+    assert float(got["obstacle_vel"].norm(dim=-1).min()) >= 0.2 - 1e-12  # moving, at the set's speeds
+
+
+def test_set_describes_itself_with_a_copy_of_its_parameters():
+    from dynarm.config import load_task_config
+    from dynarm.task.suite import get_set
+
+    s = get_set("paper", load_task_config("DynArmEnv2"))
+    d = s.describe()
+    assert d == {"name": "paper", "suite_version": 1, "seed": 20250416, "hash": s.digest, "params": s.params}
+    d["params"]["speed"].append(9.0)
+    assert s.params["speed"] == [0.03, 0.15]
+
+
+_CROSSING = ("kind: crossing, seed: 5, start: {start}, start_half_range: {half}, target_half_range: [0.05, 0.05, 0.0], "
+             "cross_at: [0.2, 0.8], tip_speed: 0.55, cross_delay: {delay}, speed: [0.05, 0.15], heading_spread: 0.5")
+
+
+def test_generator_reads_integer_starts_and_clips_candidates_to_both_limits(tmp_path):
+    from dynarm import arm
+    from dynarm.task.suite import get_set
+
+    head = _SUITE_HEAD.replace("far:", "whole: [0, 1, 0, -1, 1, 0], top: [3.1, 1.4, 3.8, 1.5, 1.5, 6.2], far:")
+    sets = "".join(f"  {n}: {{{_CROSSING.format(start=s, half=h, delay='[0.5, 2.5]')}}}\n"
+                   for n, s, h in (("ints", "whole", 0.05), ("floats", "near", 0.05), ("top", "top", 0.5)))
+    sets = sets.replace("start: near", "start: wholef")
+    head = head.replace("far:", "wholef: [0.0, 1.0, 0.0, -1.0, 1.0, 0.0], far:")
+    path = _suite_file(tmp_path, sets, head=head)
+    cfg = _kernel_cfg()
+    ints, floats = get_set("ints", cfg, path)(range(2)), get_set("floats", cfg, path)(range(2))
+    assert all(torch.equal(ints[k], floats[k]) for k in ints) and ints["q0"].dtype == torch.float64
+    q0 = get_set("top", cfg, path)(range(3))["q0"]
+    assert bool((q0 <= arm.Q_MAX).all()) and bool((q0 >= arm.Q_MIN).all())
+    assert bool((q0 == arm.Q_MAX).any())  # a start 0.05 below the limits +- 0.5: some candidates clipped
+
+
+def test_crossing_cylinders_start_on_the_path_when_they_would_cross_before_time_zero(tmp_path):
+    from dynarm import arm
+    from dynarm.task.suite import get_set
+
+    path = _suite_file(tmp_path, f"  early: {{{_CROSSING.format(start='near', half=0.0, delay='[-9.0, -8.0]')}}}\n")
+    s = get_set("early", _kernel_cfg(), path)(range(3))
+    q_near = torch.tensor([[-0.338, 0.871, -0.454, -1.369, 1.273, 0.0]], dtype=torch.float64)
+    tip = arm.ee_position(arm.forward_kinematics(q_near))[0, :2].numpy()
+    for target, pos in zip(s["target"].numpy(), s["obstacle_pos"].numpy()):
+        along = target[:2] - tip
+        for c in pos[:, :2]:  # the crossing time is clipped to 0: each centre is its crossing point, on the path
+            rel = c - tip
+            assert abs(along[0] * rel[1] - along[1] * rel[0]) / np.hypot(*along) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_compiled_kernels_are_cached_under_the_users_cache_dir(monkeypatch):
+    from dynarm.task import kernels
+
+    monkeypatch.delenv("TORCHINDUCTOR_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", "/x/cache")
+    assert kernels.use_user_cache() == "/x/cache/dynarm/inductor" == os.environ["TORCHINDUCTOR_CACHE_DIR"]
+    monkeypatch.delenv("TORCHINDUCTOR_CACHE_DIR")
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", "/home/u")
+    assert kernels.use_user_cache() == "/home/u/.cache/dynarm/inductor"
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", "/mine")
+    assert kernels.use_user_cache() == "/mine"  # one already named is kept
+
+
+def test_valid_keeps_cylinders_apart_and_off_the_target_within_the_episode():
+    from dynarm.task.suite import get_set
+
+    s = get_set("crossing", _kernel_cfg())  # radius 0.075, horizon 100 x 0.04 s = 4 s
+    target = np.array([0.0, 0.0, 0.3])
+    far = [5.0, 5.0, 0.3]
+    pos = np.array([[[2 * 0.075 + 0.02, 3.0, 0.3], [0.0, 3.0, 0.3]],  # apart by exactly 2 r + APART
+                    [[0.075 + 0.05, 0.0, 0.3], far],  # at exactly r + TARGET_CLEARANCE from the target, still
+                    [[-8.0, 0.0, 0.3], far],  # over the target only at t = 8 s, after the episode
+                    [[-0.5, 0.0, 0.3], far]])  # over it at t = 0.5 s, gone at 1 s
+    vel = np.zeros((4, 2, 3))
+    vel[2:, 0, 0] = 1.0
+    assert s._valid(pos, vel, target).tolist() == [True, True, True, False]
