@@ -75,7 +75,7 @@ MUTATED = (  # where a silent bug changes the science
 MUTANT_TESTS = (  # the fast tests over those modules: pure math, no simulator, no recorded datasets
     "tests/test_task_parts.py", "tests/test_trial_stats.py",
     "tests/test_suite_digest.py", "tests/test_suite.py", "tests/test_stats_rliable.py",
-    "tests/test_science_mutants.py",
+    "tests/test_science_mutants.py", "tests/test_stats_frames.py",
 )
 # Tests in those files that build the simulated env or train (5 s to 5 min each here): left out, as
 # the faster tests above cover the same functions by hand values (and so does the env-level
