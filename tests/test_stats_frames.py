@@ -231,7 +231,8 @@ def _row(**values) -> dict:
 
 
 def test_run_stats_hand_values():
-    df, notes = stats.run_stats(_dataset(), stats.ConvergenceParams(window=2, band=0.1, min_windows=5))
+    # (a band other than the default's 0.1: the parameters are the ones passed)
+    df, notes = stats.run_stats(_dataset(), stats.ConvergenceParams(window=2, band=0.2, min_windows=5))
     assert notes == ["a: evaluation scenarios recorded more than once; using the latest file's trials"]
     assert df.columns == RUN_COLUMNS
     assert df.schema["seed"] == pl.Int64 and df.schema["convergence_episode"] == pl.Int64
@@ -244,19 +245,19 @@ def test_run_stats_hand_values():
              return_success_mean=3.0, return_success_var=1.0, steps_success_mean=6.0, steps_success_var=1.0,
              collision_pct=25.0, timeout_pct=25.0, path_length_m=2.0, jerk_ms=3.0, clearance_min_m=0.1,
              clearance_mean_min_m=0.2,
-             # training: window 1 (5 episodes // 5), returns 1..5, band 0.4: inside from the last one
-             train_episodes=5, convergence_episode=14, final_return=5.0, conv_window=1, conv_band_frac=0.1,
-             conv_band=0.4, train_success_pct_final=100.0, train_env_steps=10, train_hours=None, **common),
+             # training: window 1 (5 episodes // 5), returns 1..5, band 0.2 * 4: inside from the last one
+             train_episodes=5, convergence_episode=14, final_return=5.0, conv_window=1, conv_band_frac=0.2,
+             conv_band=0.8, train_success_pct_final=100.0, train_env_steps=10, train_hours=None, **common),
         # a: the kept trials (return 3, length 4, success; -1, 2, collision); paths 1.9 and 0.6
         _row(run="a", seed=1, n_trials=2, success_pct=50.0, success_ci_lo=WILSON_1_OF_2[0],
              success_ci_hi=WILSON_1_OF_2[1], return_mean=1.0, return_var=4.0, steps_mean=3.0, steps_var=1.0,
              return_success_mean=3.0, return_success_var=0.0, steps_success_mean=4.0, steps_success_var=0.0,
              collision_pct=50.0, timeout_pct=0.0, path_length_m=1.25, jerk_ms=1e6 / 12, clearance_min_m=0.2,
              clearance_mean_min_m=0.3,
-             # converged at episode 5 at level 10, band 1; the last window's successes 1 of 2; 1 + ... + 10 steps;
+             # converged at episode 5 at level 10, band 0.2 * 10; the last window's successes 1 of 2; 1 + ... + 10 steps;
              # the clock's last reading 3240 s
-             train_episodes=10, convergence_episode=5, final_return=10.0, conv_window=2, conv_band_frac=0.1,
-             conv_band=1.0, train_success_pct_final=50.0, train_env_steps=55, train_hours=0.9, **common),
+             train_episodes=10, convergence_episode=5, final_return=10.0, conv_window=2, conv_band_frac=0.2,
+             conv_band=2.0, train_success_pct_final=50.0, train_env_steps=55, train_hours=0.9, **common),
         _row(run="c", seed=None, n_trials=0, train_episodes=0, **common),  # no seed: last
     ])
 
@@ -297,15 +298,16 @@ def test_aggregate_hand_values():
         "success_pct": [10, 50, 5, 40, 60, 20, 90],
         "return_mean": [1.0, None, None, None, NAN, NAN, 3.0],
     })
-    agg = stats.aggregate(per_run, reps=40, seed=3, metrics=["success_pct", "return_mean", "absent"])
+    # a metric missing from the frame, or without a value in a group, is skipped, not the rest
+    agg = stats.aggregate(per_run, reps=40, seed=3, metrics=["absent", "return_mean", "success_pct"])
 
     def ci(x, *key):
         return stats.stratified_bootstrap_ci(np.asarray(x, float), "mean", reps=40, rng=_rng(3, *key))[1:]
 
     want = []
     for task, variant, metric, x, mean, iqm in [
-        ("T", "improved", "success_pct", [10, 40, 20, 90], 40.0, 30.0),  # IQM: the middle two, 20 and 40
         ("T", "improved", "return_mean", [1.0, 3.0], 2.0, 2.0),
+        ("T", "improved", "success_pct", [10, 40, 20, 90], 40.0, 30.0),  # IQM: the middle two, 20 and 40
         ("S", "improved", "success_pct", [50, 60], 55.0, 55.0),
         ("T", "traditional", "success_pct", [5], 5.0, 5.0),  # one run: no interval; no return at all: no row
     ]:
@@ -313,7 +315,7 @@ def test_aggregate_hand_values():
         want.append({"task": task, "setting": None, "algo": "sac", "variant": variant, "metric": metric, "n": len(x),
                      "mean": mean, "ci_lo": lo, "ci_hi": hi, "iqm": iqm})
     _rows_equal(agg, want)
-    assert not math.isnan(want[0]["ci_lo"]) and want[0]["ci_lo"] < want[0]["ci_hi"] and math.isnan(want[3]["ci_lo"])
+    assert not math.isnan(want[1]["ci_lo"]) and want[1]["ci_lo"] < want[1]["ci_hi"] and math.isnan(want[3]["ci_lo"])
     assert agg.schema == {"task": pl.String, "setting": pl.String, "algo": pl.String, "variant": pl.String,
                           "metric": pl.String, "n": pl.Int64, "mean": pl.Float64, "ci_lo": pl.Float64,
                           "ci_hi": pl.Float64, "iqm": pl.Float64}
@@ -321,6 +323,7 @@ def test_aggregate_hand_values():
     # 2001 resamples or seed 1 move the interval)
     default = stats.aggregate(per_run.with_columns(setting=pl.lit("paper")))
     assert default["metric"].to_list() == ["success_pct", "return_mean", "success_pct", "success_pct"]
+    assert default["setting"].to_list() == ["paper"] * 4
     x = [0.805, 0.808, 0.515, 0.286, 0.054, 0.383, 0.408, 0.045, 0.049, 0.999, 0.652]
     many = pl.DataFrame({"task": "T", "setting": "paper", "algo": "sac", "variant": "improved", "success_pct": x})
     want = stats.stratified_bootstrap_ci(np.array(x), "mean", reps=2000,
