@@ -4,6 +4,7 @@ probability of improvement) on small in-memory frames: no recorded dataset, no s
 from __future__ import annotations
 
 import math
+import warnings
 import zlib
 from types import SimpleNamespace
 
@@ -112,7 +113,9 @@ def test_episode_metrics_hand_values():
         # run b (no dt: 0.05 s), 3 steps: the shortest with a jerk; no finite clearance
         + _steps("b", "eval", 0, 0, 2, _joints([0, 0, 0, 1e-3]), [(0, 0.2, 0)] * 3, [NAN] * 3),
         schema=STEP_SCHEMA)
-    em = stats.episode_metrics(steps, {"a": 0.1, "b": None})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no mean of an empty jerk, no minimum of no finite clearance
+        em = stats.episode_metrics(steps, {"a": 0.1, "b": None})
     assert em.columns == [*stats.EPISODE_KEYS, "path_length", "jerk_ms", "clearance"]
     assert em.select(stats.EPISODE_KEYS).rows() == [("a", "eval", 1, 0, 0), ("a", "eval", 1, 1, 0), ("b", "eval", 0, 0, 2)]
     assert em["path_length"].to_list() == pytest.approx([1.9, 0.6, 0.6])
