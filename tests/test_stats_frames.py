@@ -352,7 +352,8 @@ def test_improvement_hand_values():
         ("T1", None, "a2c", "improved", 5.0, 1.0), ("T1", None, "a2c", "traditional", 4.0, 2.0),
     ]
     per_run = pl.DataFrame(rows, schema=["task", "setting", "algo", "variant", "success_pct", "steps_mean"], orient="row")
-    got = stats.improvement(per_run, reps=30, seed=3, metrics=("success_pct", "steps_mean", "absent"))
+    # a metric missing from the frame is skipped, not the rest
+    got = stats.improvement(per_run, reps=30, seed=3, metrics=("absent", "success_pct", "steps_mean"))
     by = {(r[0], r[1], r[2], r[3]): [] for r in rows}
     for r in rows:
         by[r[:4]].append(r[4:])
@@ -409,6 +410,26 @@ def test_improvement_hand_values():
                                                         "convergence_episode") for _ in range(3)]
     for other in ({"reps": 2001}, {"seed": 1}):
         assert stats.improvement(many, **other).select("ci_lo", "ci_hi").rows() != explicit.select("ci_lo", "ci_hi").rows()
+    # each task's interval and the one over the tasks from their own generators, at the resamples asked for
+    per_task = []
+    for task, runs in (("T", x[:13]), ("U", x[13:])):
+        better, worse = (runs[:7], runs[7:]) if task == "T" else (runs[6:], runs[:6])
+        per_task.append((better, worse))
+        p, lo, hi = stats.probability_of_improvement([better], [worse], reps=300,
+                                                     rng=_rng(3, task, "paper", "sac", "success_pct", "poi"))
+        want_many = {"task": task, "setting": "paper", "algo": "sac", "metric": "success_pct", "n_better": 7,
+                     "n_worse": 6, "p_improvement": p, "ci_lo": lo, "ci_hi": hi}
+        per_task[-1] = (better, worse, want_many)
+    p, lo, hi = stats.probability_of_improvement([b for b, _, _ in per_task], [w for _, w, _ in per_task], reps=300,
+                                                 rng=_rng(3, "all", "paper", "sac", "success_pct", "poi"))
+    _rows_equal(stats.improvement(many, reps=300, seed=3, metrics=("success_pct",)),
+                [w for _, _, w in per_task] + [{"task": "all (T, U)", "setting": "paper", "algo": "sac",
+                                                "metric": "success_pct", "n_better": 14, "n_worse": 12,
+                                                "p_improvement": p, "ci_lo": lo, "ci_hi": hi}])
+    # a metric not in AGG_METRICS: higher is better
+    score = pl.DataFrame({"task": "T", "setting": "paper", "algo": "sac", "variant": ["improved", "traditional"],
+                          "score": [2.0, 1.0]})
+    assert stats.improvement(score, metrics=("score",))["p_improvement"].to_list() == [1.0]
     # the other way round: traditional beats improved with 1 - P
     swapped = stats.improvement(per_run, better="traditional", worse="improved", reps=30, seed=3,
                                 metrics=("success_pct",))
