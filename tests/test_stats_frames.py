@@ -437,5 +437,6 @@ def test_improvement_hand_values():
     # no setting column: the runs of one (null) setting, paired; no pair at all: an empty frame of the schema
     bare = stats.improvement(per_run.filter(pl.col("algo") == "a2c").drop("setting"), reps=30, metrics=("success_pct",))
     assert bare.select("setting", "p_improvement").rows() == [(None, 1.0)]
+    assert bare.schema == got.schema  # a null setting still typed as a string
     empty = stats.improvement(per_run.filter(pl.col("variant") == "random"))
     assert empty.height == 0 and empty.schema == got.schema
