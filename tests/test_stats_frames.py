@@ -411,21 +411,18 @@ def test_improvement_hand_values():
     for other in ({"reps": 2001}, {"seed": 1}):
         assert stats.improvement(many, **other).select("ci_lo", "ci_hi").rows() != explicit.select("ci_lo", "ci_hi").rows()
     # each task's interval and the one over the tasks from their own generators, at the resamples asked for
-    per_task = []
-    for task, runs in (("T", x[:13]), ("U", x[13:])):
-        better, worse = (runs[:7], runs[7:]) if task == "T" else (runs[6:], runs[:6])
-        per_task.append((better, worse))
+    pairs = {"T": (x[:7], x[7:13]), "U": (x[19:], x[13:19])}  # (improved, traditional) runs
+    want_many = []
+    for task, (better, worse) in pairs.items():
         p, lo, hi = stats.probability_of_improvement([better], [worse], reps=300,
                                                      rng=_rng(3, task, "paper", "sac", "success_pct", "poi"))
-        want_many = {"task": task, "setting": "paper", "algo": "sac", "metric": "success_pct", "n_better": 7,
-                     "n_worse": 6, "p_improvement": p, "ci_lo": lo, "ci_hi": hi}
-        per_task[-1] = (better, worse, want_many)
-    p, lo, hi = stats.probability_of_improvement([b for b, _, _ in per_task], [w for _, w, _ in per_task], reps=300,
-                                                 rng=_rng(3, "all", "paper", "sac", "success_pct", "poi"))
-    _rows_equal(stats.improvement(many, reps=300, seed=3, metrics=("success_pct",)),
-                [w for _, _, w in per_task] + [{"task": "all (T, U)", "setting": "paper", "algo": "sac",
-                                                "metric": "success_pct", "n_better": 14, "n_worse": 12,
-                                                "p_improvement": p, "ci_lo": lo, "ci_hi": hi}])
+        want_many.append({"task": task, "setting": "paper", "algo": "sac", "metric": "success_pct", "n_better": 7,
+                          "n_worse": 6, "p_improvement": p, "ci_lo": lo, "ci_hi": hi})
+    p, lo, hi = stats.probability_of_improvement([b for b, _ in pairs.values()], [w for _, w in pairs.values()],
+                                                 reps=300, rng=_rng(3, "all", "paper", "sac", "success_pct", "poi"))
+    want_many.append({"task": "all (T, U)", "setting": "paper", "algo": "sac", "metric": "success_pct",
+                      "n_better": 14, "n_worse": 12, "p_improvement": p, "ci_lo": lo, "ci_hi": hi})
+    _rows_equal(stats.improvement(many, reps=300, seed=3, metrics=("success_pct",)), want_many)
     # a metric not in AGG_METRICS: higher is better
     score = pl.DataFrame({"task": "T", "setting": "paper", "algo": "sac", "variant": ["improved", "traditional"],
                           "score": [2.0, 1.0]})
