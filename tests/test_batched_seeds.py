@@ -13,14 +13,13 @@ from pathlib import Path
 import pytest
 import torch
 
-from test_train import ENV, SHORT, read_mcap
+from test_train import ENV, SHORT, recorded_messages
 
 torch.set_num_threads(1)
 
 # Updates from the 20th env step on, so that the runs' updates overlap; one seed ends its 12
 # episodes before the other, which then trains on alone.
 ARGS = ("episodes=12", "train.learning_starts=20", "algo.batch_size=16", "eval.at_end=false")
-WALL = {"wall_time", "updates_per_s", "env_steps_per_s"}  # the clock's figures differ from run to run
 
 
 def command(out: Path, *args: str) -> list[str]:
@@ -39,15 +38,6 @@ def run_of(out: Path, seed: int) -> Path:
     return run
 
 
-def records(run: Path) -> dict[str, list[dict]]:
-    """The training records of ``run``, topic by topic, but the clock's figures."""
-    out: dict[str, list[dict]] = {}
-    for p in sorted((run / "mcap").glob("train-*.mcap")):
-        for topic, msgs in read_mcap(p).items():
-            out.setdefault(topic, []).extend({k: v for k, v in m.items() if k not in WALL} for m in msgs)
-    return out
-
-
 def equal(a, b) -> bool:
     """Checkpoint contents equal bit for bit (tensors by torch.equal)."""
     if isinstance(a, dict):
@@ -62,7 +52,7 @@ def equal(a, b) -> bool:
 def assert_same_run(alone: Path, batched: Path) -> None:
     """Same records, config.yaml (but the output folder), final weights and last checkpoint."""
     assert alone.name == batched.name
-    ra, rb = records(alone), records(batched)
+    ra, rb = recorded_messages(alone, "train-*.mcap"), recorded_messages(batched, "train-*.mcap")
     assert set(ra) == {"/train/step", "/train/episode", "/train/metrics", "/train/scene"}
     for topic in ra:
         assert ra[topic] == rb[topic], topic
@@ -88,7 +78,7 @@ def test_a_seed_trains_alike_alone_and_beside_another(alone, tmp_path):
     """seeds=[0,1]: each seed's run directory is the one seed=k alone writes (records, config,
     checkpoints, weights), also for the one that trains on after the other has left the group."""
     p = train(tmp_path, "seeds=[0,1]")
-    steps = {k: len(records(run_of(tmp_path, k))["/train/step"]) for k in (0, 1)}
+    steps = {k: len(recorded_messages(run_of(tmp_path, k), "train-*.mcap")["/train/step"]) for k in (0, 1)}
     assert steps[0] != steps[1], steps  # one went on alone: the group shrank
     for seed in (0, 1):
         assert_same_run(run_of(alone, seed), run_of(tmp_path, seed))

@@ -412,20 +412,24 @@ def test_improved_blends_the_reward(switch_runs):
 
 
 # ---------------------------------------------------------------------------- determinism
+WALL = {"wall_time", "updates_per_s", "env_steps_per_s"}  # the clock's figures differ from run to run
+
+
+def recorded_messages(run: Path, files: str = "*.mcap") -> dict[str, list[dict]]:
+    """The decoded messages of ``run``'s MCAP files matching ``files``, topic by topic, in file
+    order, without the clock's figures."""
+    out: dict[str, list[dict]] = {}
+    for p in sorted((run / "mcap").glob(files)):
+        for topic, msgs in read_mcap(p).items():
+            out.setdefault(topic, []).extend({k: v for k, v in m.items() if k not in WALL} for m in msgs)
+    return out
+
+
 def test_same_seed_same_run(smoke, tmp_path):
     """The same command again: identical decoded messages (but wall-clock fields), weights and results."""
     train(tmp_path, "episodes=7", "seed=3")
     again = one_run(tmp_path)
-    wall = {"wall_time", "updates_per_s", "env_steps_per_s"}
-
-    def messages(run: Path) -> dict[str, list[dict]]:
-        out: dict[str, list[dict]] = {}
-        for p in sorted((run / "mcap").glob("*.mcap")):
-            for topic, msgs in read_mcap(p).items():
-                out.setdefault(topic, []).extend({k: v for k, v in m.items() if k not in wall} for m in msgs)
-        return out
-
-    a, b = messages(smoke), messages(again)
+    a, b = recorded_messages(smoke), recorded_messages(again)
     assert set(a) == {"/train/step", "/train/episode", "/train/metrics", "/train/scene", "/eval/step", "/eval/episode",
                       "/eval/scene"}
     for topic in a:
