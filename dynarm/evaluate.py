@@ -248,7 +248,7 @@ def evaluate_sets(run_dir: Path, c: dict, sets: list[str], *, trials: int | None
         rundir.write_text(out / f"{scenario_set.name}.json", suite_json(r))
         results[scenario_set.name] = r
     env.close()
-    everything = {p.stem: json.loads(p.read_text()) for p in sorted(out.glob("*.json"))}
+    everything = load_suite_results(run_dir)
     base = load_baselines(baselines_dir) if baselines_dir is not None else {}
     table = suite_markdown(run_dir.name, everything, base)
     rundir.write_text(out / "summary.md", table)
@@ -298,6 +298,12 @@ def evaluate_baselines(sets: list[str], out: Path, *, trials: int | None = None,
         results[scenario_set.name] = r
     env.close()
     return results
+
+
+def load_suite_results(run_dir: Path) -> dict:
+    """{set name: result} of a run's suite evaluation (``<run>/suite/<set>.json``), sets in name order;
+    empty if it has none."""
+    return {p.stem: json.loads(p.read_text()) for p in sorted((Path(run_dir) / "suite").glob("*.json"))}
 
 
 def load_baselines(directory: Path) -> dict:

@@ -22,7 +22,6 @@ field's, in the scene of :class:`dynarm.tools.rerun_scene.Scene`). Files already
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from pathlib import Path
@@ -43,14 +42,16 @@ OUTCOME_WORD = {"s": "success", "c": "collision", "t": "timeout"}
 # ---------------------------------------------------------------------------- (a) the listing
 def suite_results(run_dir: Path) -> dict:
     """{set: the run's suite result} from ``<run>/suite/*.json``; a one-line error if it has none."""
+    from dynarm.evaluate import load_suite_results
+
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise rundir.RunDirError(f"{run_dir}: no such run directory")
-    files = sorted((run_dir / "suite").glob("*.json"))
-    if not files:
+    results = load_suite_results(run_dir)
+    if not results:
         raise rundir.RunDirError(f"{run_dir}: no suite results (suite/*.json); evaluate it with "
                                  f"python -m dynarm.evaluate {run_dir} --suite")
-    return {p.stem: json.loads(p.read_text()) for p in files}
+    return results
 
 
 def compare_set(r: dict, baseline_set: dict) -> dict:

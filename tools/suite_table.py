@@ -16,7 +16,6 @@ before ``per_trial`` was recorded are left out with a note."""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -65,6 +64,8 @@ def collect(roots: list[str], baselines: dict | None = None) -> pl.DataFrame:
     """One row per (run, set); with ``baselines`` ({set: baseline results}) also the run's
     :func:`~dynarm.head_to_head.head_to_head` against each of :data:`~dynarm.head_to_head.H2H_BASELINES` (``<baseline>_<key>``, null where
     the run's or the baseline's file has no ``per_trial`` or the scenes differ)."""
+    from dynarm.evaluate import load_suite_results
+
     suite_runs = _run_dirs(roots)
     # The setting of each run among every run under roots (as dynarm.tools.load labels them), so a
     # run's setting here is the one it has in the other tables.
@@ -78,15 +79,14 @@ def collect(roots: list[str], baselines: dict | None = None) -> pl.DataFrame:
                 "task": (c.get("task") or {}).get("name"), "reading": c.get("reading", "paper"),
                 "algo": (c.get("algo") or {}).get("name"), "variant": c.get("variant"), "seed": c.get("seed"),
                 "observation": (c.get("task") or {}).get("observation", "paper")}
-        for p in sorted((run / "suite").glob("*.json")):
-            r = json.loads(p.read_text())
+        for name, r in load_suite_results(run).items():
             lo, hi = r["success_ci"]
             h2h = {}
             for base in H2H_BASELINES:
-                versus = (baselines or {}).get(p.stem, {})
+                versus = (baselines or {}).get(name, {})
                 h = head_to_head(r, versus, base) if comparable(r, versus, base) is None else {}
                 h2h.update({f"{base}_{k}": h.get(k) for k in H2H_KEYS})
-            rows.append({**tags, "set": p.stem, "hash": r["set"]["hash"], "trials": r["trials"],
+            rows.append({**tags, "set": name, "hash": r["set"]["hash"], "trials": r["trials"],
                          **{k: r[k] for k in ROW_KEYS}, "success_lo": lo, "success_hi": hi,
                          "per_trial": "per_trial" in r, **h2h})
     schema = {"run": pl.Utf8, "setting": pl.Utf8, "protocol": pl.Utf8, "task": pl.Utf8, "reading": pl.Utf8, "algo": pl.Utf8, "variant": pl.Utf8,
