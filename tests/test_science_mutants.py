@@ -362,6 +362,35 @@ def test_table_clearance_hand_values():
     assert geometry.table_clearance(edge, _t(0.0, 0.0), table).tolist() == pytest.approx([0.1])
 
 
+def test_table_clearance_reads_the_opening_in_x_and_y_and_samples_the_whole_segment():
+    table = {"top_z": 0.1, "hole_half_width": 0.2}
+    # over the opening in x and y, high above it: ignored; beside it in y, low (z 0.15 below the
+    # opening's half width, so reading z for y would call it over the opening): counted
+    high = _t(0.0, 0.0, 0.5, 0.1, 0.1, 0.6).reshape(1, 1, 2, 3)
+    assert geometry.table_clearance(high, _t(0.0), table).tolist() == [9.0]
+    low = _t(0.0, 0.25, 0.15, 0.1, 0.25, 0.15).reshape(1, 1, 2, 3)
+    assert geometry.table_clearance(low, _t(0.0), table).tolist() == pytest.approx([0.05])
+    # lowest at its first end, not its last
+    rising = _t(0.5, 0.0, 0.3, 0.9, 0.0, 0.5).reshape(1, 1, 2, 3)
+    assert geometry.table_clearance(rising, _t(0.0), table).tolist() == pytest.approx([0.2])
+    # from the base (over an opening of half width 0.23) out to x 1, rising as z = 0.1 + x: the lowest
+    # point counted is the first of the 21 samples (spacing 1/20) outside the opening, x 0.25
+    out = _t(0.0, 0.0, 0.1, 1.0, 0.0, 1.1).reshape(1, 1, 2, 3)
+    got = geometry.table_clearance(out, _t(0.0), {"top_z": 0.0, "hole_half_width": 0.23})
+    assert got.tolist() == pytest.approx([0.35], abs=1e-12)
+
+
+def test_segment_cylinder_distance_is_within_a_hundredth_of_a_millimetre_wherever_the_minimum_lies():
+    # an upper arm's length (0.73 m) passing 2 cm from a cylinder's side, its nearest point swept along
+    # it: the two rounds of sampling leave a second-order error under 1e-5 m
+    t0 = torch.linspace(0.0, 1.0, 201, dtype=torch.float64)
+    a = torch.stack([torch.full_like(t0, 0.12), -0.73 * t0, torch.ones_like(t0)], -1)
+    seg = torch.stack([a, a + _t(0.0, 0.73, 0.0)], 1)[:, None]  # (201, 1, 2, 3)
+    centres = _t(0.0, 0.0, 1.0).expand(201, 1, 3)
+    err = geometry.segment_cylinder_distance(seg, centres, 0.1, 0.5)[:, 0, 0] - 0.02
+    assert err.min().item() >= -1e-12 and err.max().item() < 1e-5
+
+
 # ------------------------------------------------------------------------- the step kernels (eager)
 def _kernel_cfg(**overrides):
     from dynarm.config import load_task_config
