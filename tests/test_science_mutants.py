@@ -466,6 +466,40 @@ def test_measure_and_reward_of_the_kernels():
     assert torch.allclose(out["reward"], b * r_t + (1 - b) * -6 * math.tanh(0.25), atol=1e-6)
 
 
+def test_step_kernels_bind_the_config_to_each_kernel_and_compile_each_once_with_static_shapes(monkeypatch):
+    from dynarm import arm
+    from dynarm.task import kernels
+    from dynarm.task.obstacles import fold_path
+
+    cfg = _kernel_cfg(guide="residual")
+    table = rewards.reward_table(cfg)
+    q, frames, target, action, rate, r_hold, pos, vel = _kernel_inputs()
+    plan_args = (frames, q, action, target, rate, r_hold, arm.Q_MIN.float(), arm.Q_MAX.float(), pos)
+    fold_args = (pos, vel, pos.clone(), torch.tensor([False, True, False]))
+    fold_kw = {"substeps": 3, "h": 0.01, "half": 0.2}
+    expect_plan = kernels.plan(*plan_args, vel, cfg=cfg)
+    expect_fold = fold_path(*fold_args, **fold_kw)
+    compiled = []
+
+    def fake_compile(fn, **kwargs):  # records what would be compiled; runs it as it is
+        compiled.append((fn, kwargs))
+        return lambda *args, **kw: fn(*args, **kw)
+
+    monkeypatch.setattr(torch, "compile", fake_compile)
+    for compile in (False, True):
+        k = kernels.StepKernels(cfg, table, compile=compile)
+        got_plan = k.plan(*plan_args, obstacle_vel=vel)  # a keyword argument reaches the kernel
+        assert all(torch.equal(a, b) for a, b in zip(got_plan, expect_plan, strict=True))
+        got_fold = k.fold(*fold_args, **fold_kw)
+        assert all(torch.equal(a, b) for a, b in zip(got_fold, expect_fold, strict=True))
+    # compile=True compiled each of the four kernels once, with static shapes
+    assert len(compiled) == 4 and all(kw == {"dynamic": False} for _, kw in compiled)
+    bound = [getattr(fn, "func", fn) for fn, _ in compiled]
+    assert bound == [kernels.plan, kernels.measure, kernels.reward, fold_path]
+    assert [fn.keywords for fn, _ in compiled[:3]] == [{"cfg": cfg}, {"cfg": cfg}, {"cfg": cfg, "table": compiled[2][0].keywords["table"]}]
+    assert [t.name for t in compiled[2][0].keywords["table"]] == [t.name for t in table]
+
+
 def test_compiled_kernels_fall_back_to_eager_once_with_a_warning():
     from dynarm.task import kernels
 
