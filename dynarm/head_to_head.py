@@ -15,7 +15,8 @@ import statistics
 BASELINE_NAMES = {"random": "Random", "ik": "IK alone", "potential_field": "Potential field"}
 # The baselines a policy is compared with scene by scene (random never succeeds), named as in a sentence.
 H2H_BASELINES = {"potential_field": "potential field", "ik": "IK alone"}
-H2H_KEYS = ("both", "only_policy", "only_baseline", "neither", "only_policy_t", "only_baseline_t", "d_steps", "d_path")
+H2H_KEYS = ("both", "only_policy", "only_baseline", "neither", "only_policy_t", "only_baseline_t", "d_steps", "d_path",
+            "path_ratio")
 
 
 def comparable(r: dict, baseline_set: dict, base: str) -> str | None:
@@ -42,7 +43,8 @@ def head_to_head(r: dict, baseline_set: dict, base: str) -> dict:
     one-sided ones, those the other timed out in rather than collided (``only_policy_t``: the
     baseline stalled, as a potential field in a local minimum; ``only_baseline_t``); and over
     the scenes both succeed in, the median of policy − baseline in steps (``d_steps``) and in
-    path length (``d_path``, m), None without such a scene."""
+    path length (``d_path``, m), and the median of policy ÷ baseline path length (``path_ratio``:
+    1.2 is a path 20 % longer; scenes where the baseline did not move left out), None without such a scene."""
     return compare_trials(r["per_trial"], baseline_set["controllers"][base]["per_trial"])
 
 
@@ -57,7 +59,14 @@ def compare_trials(policy: dict, baseline: dict) -> dict:
     return {"both": len(both), "only_policy": len(only_p), "only_baseline": len(only_b),
             "neither": len(a) - len(both) - len(only_p) - len(only_b),
             "only_policy_t": sum(b[i] == "t" for i in only_p), "only_baseline_t": sum(a[i] == "t" for i in only_b),
-            "d_steps": median_diff("steps"), "d_path": median_diff("path_length")}
+            "d_steps": median_diff("steps"), "d_path": median_diff("path_length"),
+            "path_ratio": _median_ratio(policy["path_length"], baseline["path_length"], both)}
+
+
+def _median_ratio(p: list[float], b: list[float], scenes: list[int]) -> float | None:
+    """Median of p[i] / b[i] over ``scenes`` where b[i] > 0 (a path of no length has no ratio); None if none."""
+    ratios = [p[i] / b[i] for i in scenes if b[i] > 0]
+    return statistics.median(ratios) if ratios else None
 
 
 def split_scenes(policy_outcome: str, baseline_outcome: str) -> tuple[list[int], list[int], list[int]]:

@@ -454,12 +454,14 @@ def test_head_to_head_counts_a_hand_made_pair_and_sum_to_the_trials():
     assert {k: h[k] for k in ("both", "only_policy", "only_baseline", "neither", "only_policy_t", "only_baseline_t")} == {
         "both": 2, "only_policy": 2, "only_baseline": 2, "neither": 1, "only_policy_t": 1, "only_baseline_t": 1}
     assert h["d_steps"] == 3 and h["d_path"] == pytest.approx(0.2)  # medians of [-4, 10] and [-0.1, 0.5]
+    assert h["path_ratio"] == pytest.approx((1.0 / 1.1 + 1.5 / 1.0) / 2)  # median of the two ratios
     rng = np.random.default_rng(0)
     a, b = ("".join(rng.choice(list("sct"), 500)) for _ in range(2))
     h = compare_trials(_trials(a, [1] * 500, [0.0] * 500), _trials(b, [2] * 500, [0.0] * 500))
     assert h["both"] + h["only_policy"] + h["only_baseline"] + h["neither"] == 500
     assert h["both"] == sum(x == y == "s" for x, y in zip(a, b)) and h["d_steps"] == -1
-    assert compare_trials(_trials("cc", [1, 1], [0, 0]), _trials("ss", [1, 1], [0, 0]))["d_steps"] is None
+    none = compare_trials(_trials("cc", [1, 1], [0, 0]), _trials("ss", [1, 1], [0, 0]))
+    assert none["d_steps"] is None and none["path_ratio"] is None
     with pytest.raises(ValueError, match="not the same scenes"):
         compare_trials(POLICY, _trials("s", [1], [1.0]))
 
@@ -508,6 +510,8 @@ def test_head_to_head_tables_per_run_and_across_runs_and_old_files_give_a_note(t
     text = suite_summary(df, baselines)
     assert "| Policy vs potential field | crossing |" in text and "| DynArmEnv1 (paper) sac improved | 2.0 / 2.0 (1) |" in text
     assert "| DynArmEnv1 (paper) sac improved | 0.0 / 3.0 (1) |" in text  # against IK alone
+    assert "| Policy: path ÷ potential field's | crossing |" in text
+    assert "| DynArmEnv1 (paper) sac improved | 1.20 [1.20–1.20] (1) |" in text  # seed 1 has no per-trial results
     assert "(1 run(s), some sets or all): DynArmEnv1-sac-improved-s1" in text
     assert collect([str(tmp_path / "runs")])["potential_field_both"].null_count() == 2  # no baselines given
 

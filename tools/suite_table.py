@@ -93,7 +93,7 @@ def collect(roots: list[str], baselines: dict | None = None) -> pl.DataFrame:
               "seed": pl.Int64, "observation": pl.Utf8, "set": pl.Utf8, "hash": pl.Utf8, "trials": pl.Int64,
               **{k: pl.Float64 for k in ROW_KEYS}, "success_lo": pl.Float64, "success_hi": pl.Float64,
               "per_trial": pl.Boolean,
-              **{f"{b}_{k}": pl.Float64 if k.startswith("d_") else pl.Int64 for b in H2H_BASELINES for k in H2H_KEYS}}
+              **{f"{b}_{k}": pl.Float64 if k.startswith(("d_", "path_")) else pl.Int64 for b in H2H_BASELINES for k in H2H_KEYS}}
     return pl.DataFrame(rows, schema=schema)
 
 
@@ -171,6 +171,7 @@ def _h2h_across_runs(df: pl.DataFrame, baselines: dict, sets: list[str], group: 
                 cells.append("–" if h.height == 0 else f"{h[f'{base}_only_policy'].mean():.1f} / "
                              f"{h[f'{base}_only_baseline'].mean():.1f} ({h.height})")
             lines.append(f"| {task} ({setting}) {algo} {variant} | " + " | ".join(cells) + " |")
+    lines += _path_ratios(df, sets, group, order)
     old = sorted(set(df.filter(~pl.col("per_trial"))["run"].to_list()))
     if old:
         lines += ["", f"Left out, results from before per-trial outcomes were recorded ({len(old)} run(s), some sets "
@@ -185,6 +186,25 @@ def _h2h_across_runs(df: pl.DataFrame, baselines: dict, sets: list[str], group: 
     if other.height:
         lines += ["", "Left out, not the baselines' scenes (another suite version or number of trials): "
                   + ", ".join(f"{r['run']} on {r['set']}" for r in other.iter_rows(named=True)) + "."]
+    return lines
+
+
+def _path_ratios(df: pl.DataFrame, sets: list[str], group: list[str], order) -> list[str]:
+    """Per policy and set, its tip path against the potential field's where both succeed: the median
+    over those scenes of policy ÷ field, then the mean over seeds [min–max] (n seeds)."""
+    have = df.filter(pl.col("potential_field_path_ratio").is_not_null())
+    if not have.height:
+        return []
+    lines = ["", "Tip path against the potential field's where both succeed: per run the median over those scenes "
+             "of policy ÷ field (1.20 is 20 % longer), then the mean over seeds [min–max] (n seeds).", "",
+             "| Policy: path ÷ potential field's | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
+    for keys, g in sorted(have.group_by(group), key=lambda kv: order(*kv[0])):
+        task, setting, algo, variant = keys
+        cells = []
+        for s in sets:
+            r = g.filter(pl.col("set") == s)["potential_field_path_ratio"]
+            cells.append("–" if r.len() == 0 else f"{r.mean():.2f} [{r.min():.2f}–{r.max():.2f}] ({r.len()})")
+        lines.append(f"| {task} ({setting}) {algo} {variant} | " + " | ".join(cells) + " |")
     return lines
 
 
