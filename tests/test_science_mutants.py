@@ -754,6 +754,15 @@ def test_paper_set_puts_its_own_parameters_in_the_tasks_eval_block(tmp_path):
     assert float(got["obstacle_vel"].norm(dim=-1).min()) >= 0.2 - 1e-12  # moving, at the set's speeds
 
 
+def test_start_names_of_a_set_hand_values():
+    from dynarm.task import suite
+
+    assert suite._start_names({"start": "nominal"}) == ["nominal"]  # one name, not its letters
+    assert suite._start_names({"start": ["a", "b"]}) == ["a", "b"]
+    assert suite._start_names({"start": ("a",)}) == ["a"]
+    assert suite._start_names({"kind": "paper"}) == []  # a set that names no start
+
+
 def test_set_describes_itself_with_a_copy_of_its_parameters():
     from dynarm.config import load_task_config
     from dynarm.task.suite import get_set
