@@ -48,7 +48,7 @@ TASKS_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parent
 
 # The version of the run-config layout that new runs write (``config_version``); :func:`migrate`
 # brings an older one to it.
-CONFIG_VERSION = 2
+CONFIG_VERSION = 3
 
 
 def available_tasks() -> list[str]:
@@ -138,6 +138,10 @@ class Reward:
     success_bonus: Number = 30.0
     collision_penalty: Number = -15.0
     detour: NonNegative = 0.0  # weight of R_detour (not the paper's), paid after the blend; 0: not paid
+    # weight of R_step, -1 each step (not the paper's), paid after the blend; 0: not paid. With
+    # avoid: bounded it keeps the pressure to finish that the paper's never-zero R_avoid gives,
+    # without paying for distance from the cylinders
+    step_cost: NonNegative = 0.0
 
 
 @dataclass(config=SCHEMA)
@@ -693,9 +697,14 @@ def _to_version_2(c: dict) -> None:
     _fill_task(c, "reward.detour", 0.0)
 
 
+def _to_version_3(c: dict) -> None:
+    """Version 2: no step cost paid."""
+    _fill_task(c, "reward.step_cost", 0.0)
+
+
 # MIGRATIONS[v] brings a run config of version v to v + 1, in place. A parameter added to the
 # schema that older runs lack gets a new step here (and CONFIG_VERSION goes up by one).
-MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1, _to_version_2)
+MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1, _to_version_2, _to_version_3)
 assert len(MIGRATIONS) == CONFIG_VERSION
 
 

@@ -96,6 +96,7 @@ def episode(episode_id: int, spec: EpisodeSpec, dt: float = 0.05, wall_time: flo
                 "R_done": (30.0 if spec.success else -15.0 if spec.collision else 0.0) if last else 0.0,
                 "R_energy": 0.0,
                 "R_detour": 0.0,
+                "R_step": -1.0,
                 "R_t": r,
                 "reward": r,
                 "beta": spec.beta,

@@ -90,7 +90,7 @@ def test_paper_table_declares_each_terms_share_and_weight():
     (False, True, [0.5, 31.75]),
 ])
 def test_with_totals_hand_values(adaptive, outside, expect):
-    cfg = {"adaptive_reward": adaptive, "done_outside_blend": outside, "reward": {"detour": 0.0}}
+    cfg = {"adaptive_reward": adaptive, "done_outside_blend": outside, "reward": {"detour": 0.0, "step_cost": 0.0}}
     out = rewards.with_totals(_values(), rewards.reward_table(cfg))
     assert out["R_t"].tolist() == [0.5, 31.75]
     assert out["reward"].tolist() == pytest.approx(expect, rel=1e-12)
@@ -98,7 +98,7 @@ def test_with_totals_hand_values(adaptive, outside, expect):
 
 def test_reward_table_shares():
     blends = {(a, o): [(t.name, t.blend) for t in rewards.reward_table({"adaptive_reward": a, "done_outside_blend": o,
-                                                                        "reward": {"detour": 0.0}})]
+                                                                        "reward": {"detour": 0.0, "step_cost": 0.0}})]
               for a in (True, False) for o in (True, False)}
     assert blends[True, False] == [("R_target", "beta"), ("R_avoid", "beta"), ("R_done", "beta"), ("R_energy", "energy")]
     assert blends[True, True] == [("R_target", "beta"), ("R_avoid", "beta"), ("R_done", "outside"),
@@ -116,7 +116,7 @@ def test_terms_hand_values():
     t = rewards.terms(state, _t(0.25), rw)
     assert {k: round(float(v[0]), 9) for k, v in t.items()} == {
         "R_target": 0.05, "R_avoid": round(-1 / 1.05**2, 9), "R_done": -15.0, "R_energy": round(-math.tanh(1.0), 9),
-        "R_detour": round(-(0.1 - 0.05), 9), "beta": round(1 / (1 + math.exp(2.0)), 9)}
+        "R_detour": round(-(0.1 - 0.05), 9), "R_step": -1.0, "beta": round(1 / (1 + math.exp(2.0)), 9)}
     bounded = rewards.terms(state, _t(0.25), dict(rw, avoid="bounded"))["R_avoid"]
     floor = 1 / 1.1**2
     assert float(bounded[0]) == pytest.approx(-(1 / 1.05**2 - floor) / (1 - floor), rel=1e-12)

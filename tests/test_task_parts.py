@@ -203,6 +203,17 @@ def test_the_detour_term_by_hand():
         assert [(t.name, t.weight, t.blend) for t in paid if t.name == "R_detour"] == [("R_detour", w, "outside")]
 
 
+def test_the_step_term_is_minus_one_a_step_and_paid_only_at_its_weight():
+    d_tar = torch.tensor([0.5, 0.01, 2.0])
+    assert rewards.r_step(d_tar).tolist() == [-1.0, -1.0, -1.0]
+    assert "R_step" not in [t.name for t in rewards.reward_table(CFG)]  # the paper's reward has no time cost
+    for w in (0.3, 2.0):
+        paid = rewards.reward_table(dict(CFG, reward=dict(CFG["reward"], step_cost=w, detour=1.0)))
+        assert [(t.name, t.weight, t.blend) for t in paid[-2:]] == [("R_detour", 1.0, "outside"), ("R_step", w, "outside")]
+        values = {**{t.name: torch.zeros(3) for t in rewards.TERMS}, "R_step": rewards.r_step(d_tar), "beta": torch.ones(3)}
+        assert rewards.with_totals(values, paid)["reward"].tolist() == pytest.approx([-w] * 3)
+
+
 def test_the_declared_parameters_reach_each_term():
     g = torch.Generator().manual_seed(3)
     state = {"d_tar": 0.5 * torch.rand(N, generator=g), "d_obs": 0.1 * torch.rand(N, generator=g),

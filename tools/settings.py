@@ -42,6 +42,7 @@ _LABELS: tuple[tuple[str, Callable[[object], str]], ...] = (
     ("task.done_outside_blend", lambda v: "R_done unblended"),  # R_done added after the beta blend
     ("task.reward.avoid", lambda v: f"{v} R_avoid"),  # "bounded R_avoid": 0 beyond d_b
     ("task.reward.detour", lambda v: f"R_detour ×{v:g}"),  # "R_detour ×5": the path term paid at weight 5
+    ("task.reward.step_cost", lambda v: f"step cost {v:g}"),  # "step cost 0.3": R_step paid at weight 0.3
     ("algo.critic_layer_norm", lambda v: "critic LN"),
     # DDPG's clipped double Q, its default (SAC has no such key: never named)
     ("algo.twin_critics", lambda v: "twin critics" if v else "no twin critics"),
@@ -67,7 +68,8 @@ NOT_SETTING = (
 )
 # Named by the label instead (eval.task_config.observation mirrors task.observation).
 LABELLED = ("reading", "episodes", *(k for k, _, _ in SETTING_OPTIONS), "eval.task_config.observation",
-            "eval.task_config.guide", "eval.task_config.reward.detour")
+            "eval.task_config.guide", "eval.task_config.reward.detour",
+            "eval.task_config.reward.step_cost")
 
 
 def _filled(c: dict) -> dict:

@@ -91,7 +91,7 @@ SETTING_NOTE = (
     "Setting: what the runs were trained with, and runs are pooled only within one: the reading, then each option "
     "changed from its default or from what the reading sets (where training places the cylinders and in what share "
     "of episodes, training targets, the spread of training starts, observation, R_done unblended = the terminal "
-    "reward added after the β blend, bounded R_avoid = R_avoid zero beyond d_b, critic LN = critic layer norm, "
+    "reward added after the β blend, bounded R_avoid = R_avoid zero beyond d_b, R_detour ×w and step cost w = those terms paid at weight w, critic LN = critic layer norm, "
     "no twin critics = DDPG with one critic (its default has two, with the clipped double-Q target), "
     "critic lr = the critics' Adam rate, ups = updates per env step, episodes when not the task's budget); a label "
     "shared by runs trained otherwise in another way ends in #<hash of that training config>."

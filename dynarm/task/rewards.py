@@ -57,6 +57,12 @@ def r_detour(ee_prev: torch.Tensor, ee: torch.Tensor, d_tar_prev: torch.Tensor, 
     return -((ee - ee_prev).norm(dim=-1) - (d_tar_prev - d_tar))
 
 
+def r_step(d_tar: torch.Tensor) -> torch.Tensor:
+    """-1 every step: the cost of time. Not the paper's: an option (``reward.step_cost``, its
+    weight) that, beside the bounded R_avoid, makes finishing sooner pay without paying distance."""
+    return -torch.ones_like(d_tar)
+
+
 def beta(d_obs: torch.Tensor, k_o: float, d_b: float) -> torch.Tensor:
     """Blend weight: ~1 far from obstacles (task reward), ~0 near them (energy reward)."""
     return (torch.tanh(k_o * (d_obs - d_b)) + 1.0) / 2.0
@@ -112,10 +118,12 @@ R_ENERGY = RewardTerm("R_energy", 1.0, "energy", r_energy, ("qdot",), _no_params
                       "energy penalty term, -sum tanh(qdot^2)")
 R_DETOUR = RewardTerm("R_detour", 0.0, "outside", r_detour, ("ee_prev", "ee_pos", "d_tar_prev", "d_tar"),
                       description="detour term, -(tip path - progress to the target) this step (m); paid with weight reward.detour")
+R_STEP = RewardTerm("R_step", 0.0, "outside", r_step, ("d_tar",),
+                    description="time term, -1 each step; paid with weight reward.step_cost")
 # The paper's reward (eq. 14): beta * R_t + (1 - beta) * R_energy, R_t the sum of the beta terms.
 PAPER_TABLE: tuple[RewardTerm, ...] = (R_TARGET, R_AVOID, R_DONE, R_ENERGY)
 # Every variant computes and records every term; reward_table says which it pays, and how.
-TERMS: tuple[RewardTerm, ...] = (*PAPER_TABLE, R_DETOUR)
+TERMS: tuple[RewardTerm, ...] = (*PAPER_TABLE, R_DETOUR, R_STEP)
 TERM_NAMES = tuple(t.name for t in TERMS)
 # The totals each step records beside the terms: the paper's task reward R_t and what the learner gets.
 TASK_TERMS = tuple(t for t in PAPER_TABLE if t.blend == "beta")
@@ -143,7 +151,8 @@ def reward_table(cfg: dict) -> tuple[RewardTerm, ...]:
 
     Adaptive reward: :data:`PAPER_TABLE`; ``done_outside_blend`` moves R_done after the
     blend. Traditional: ``R_t`` alone (the beta terms, added outside any blend). Either way a
-    ``reward.detour`` weight above 0 adds R_detour after the blend, at that weight.
+    ``reward.detour`` or ``reward.step_cost`` weight above 0 adds R_detour or R_step after the
+    blend, at that weight.
     """
     if not cfg["adaptive_reward"]:
         table = tuple(replace(t, blend="outside") for t in TASK_TERMS)
@@ -151,8 +160,10 @@ def reward_table(cfg: dict) -> tuple[RewardTerm, ...]:
         table = tuple(replace(t, blend="outside") if t is R_DONE else t for t in PAPER_TABLE)
     else:
         table = PAPER_TABLE
-    detour = cfg["reward"]["detour"]
-    return table + (replace(R_DETOUR, weight=detour),) if detour > 0 else table
+    for term, weight in ((R_DETOUR, cfg["reward"]["detour"]), (R_STEP, cfg["reward"]["step_cost"])):
+        if weight > 0:
+            table += (replace(term, weight=weight),)
+    return table
 
 
 def with_totals(values: dict, table: tuple[RewardTerm, ...]) -> dict:
