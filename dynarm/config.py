@@ -48,7 +48,7 @@ TASKS_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parent
 
 # The version of the run-config layout that new runs write (``config_version``); :func:`migrate`
 # brings an older one to it.
-CONFIG_VERSION = 3
+CONFIG_VERSION = 4
 
 
 def available_tasks() -> list[str]:
@@ -240,6 +240,9 @@ class TaskConfig:
     # what guided execution blends the action with: ik (the paper) | field (the potential field) |
     # residual (the field kept at test time, the action added)
     guide: Choice("ik", "field", "residual") = dataclasses.field(default="ik", metadata=EXECUTION)
+    # residual guide: the share of a_max the policy's correction may add to the field's velocity (1: all
+    # of it); below 1 the field keeps the larger say in where the arm goes
+    residual_scale: Annotated[Number, Gt(0), Le(1)] = dataclasses.field(default=1.0, metadata=EXECUTION)
     # paper (12 numbers) | extended (+ obstacles rel. to the tip, + their velocities)
     observation: Choice("paper", "extended") = dataclasses.field(default="paper", metadata=EXECUTION)
     done_outside_blend: Flag = dataclasses.field(default=False, metadata=EXECUTION)  # true: R_done added outside the beta blend
@@ -702,9 +705,14 @@ def _to_version_3(c: dict) -> None:
     _fill_task(c, "reward.step_cost", 0.0)
 
 
+def _to_version_4(c: dict) -> None:
+    """Version 3: a residual correction of the whole a_max."""
+    _fill_task(c, "residual_scale", 1.0)
+
+
 # MIGRATIONS[v] brings a run config of version v to v + 1, in place. A parameter added to the
 # schema that older runs lack gets a new step here (and CONFIG_VERSION goes up by one).
-MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1, _to_version_2, _to_version_3)
+MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1, _to_version_2, _to_version_3, _to_version_4)
 assert len(MIGRATIONS) == CONFIG_VERSION
 
 

@@ -164,6 +164,18 @@ def test_next_q_residual_is_bounded_to_a_max():
     assert got[0].tolist() == pytest.approx([1.0, 0.4, 0, 0, 0, 0], abs=1e-15)
 
 
+def test_next_q_residual_scale_hand_values():
+    # field velocity 0.2 on joint 1, the action 1 on joint 2: at scale 0.25 and a_max 0.8 the correction
+    # adds 0.25 * 0.8 = 0.2 rad/s (rate 1, far from the target: g = 1); the sum stays inside a_max
+    q, field_v = torch.zeros(1, 6, dtype=torch.float64), _t(0.2, 0, 0, 0, 0, 0)[None]
+    kw = dict(guidance=True, a_max=0.8, delta=0.1, dt=0.1, q_min=torch.full((6,), -3.0, dtype=torch.float64),
+              q_max=torch.full((6,), 3.0, dtype=torch.float64), guide="residual", qdot_field=field_v)
+    action, none = _t(0, 1.0, 0, 0, 0, 0)[None], torch.zeros(1, 6, dtype=torch.float64)
+    got = guidance.next_q(q, action, none, _t(0.3), _t(1.0), residual_scale=0.25, **kw)
+    assert got[0].tolist() == pytest.approx([0.02, 0.02, 0, 0, 0, 0], abs=1e-12)
+    assert guidance.next_q(q, action, none, _t(0.3), _t(1.0), **kw)[0].tolist() == pytest.approx([0.02, 0.08, 0, 0, 0, 0])
+
+
 def test_next_q_clips_each_joint_to_its_own_limits():
     q = _t(2.9, -2.9, 0, 0, 0, 0)[None]
     got = guidance.next_q(q, _t(1.0, -1.0, 0, 0, 0, 0)[None], torch.zeros(1, 6, dtype=torch.float64), _t(0.3),
@@ -415,7 +427,8 @@ def _kernel_inputs(n=3):
 
 
 @pytest.mark.parametrize("overrides", [{}, {"ik_orientation": "hold"}, {"guidance": False},
-                                       {"guide": "field"}, {"guide": "residual", "guidance": False}])
+                                       {"guide": "field"}, {"guide": "residual", "guidance": False},
+                                       {"guide": "residual", "residual_scale": 0.25}])
 def test_plan_is_the_ik_and_the_guided_step_of_the_config(overrides):
     from dynarm import arm
     from dynarm.task import field, kernels
@@ -437,8 +450,8 @@ def test_plan_is_the_ik_and_the_guided_step_of_the_config(overrides):
         expect = (qdot_inv * (1 - r) + a * r) * g
     elif cfg["guide"] == "field":
         expect = fv * (1 - r) + a * r * g
-    else:
-        expect = field.bound(fv + a * g, 0.8)
+    else:  # the residual: the rate applies only with guidance
+        expect = field.bound(fv + cfg["residual_scale"] * a * (r if cfg["guidance"] else 1.0) * g, 0.8)
     expect_q = torch.clamp(q + expect * 0.04, q_min, q_max)
     assert torch.allclose(q_next, expect_q, atol=1e-6)
     assert torch.allclose(qdot, (expect_q - q) / 0.04, atol=1e-4)

@@ -26,16 +26,16 @@ GUIDES = ("ik", "field", "residual")
 
 def next_q(q: torch.Tensor, action: torch.Tensor, qdot_inv: torch.Tensor, d_tar: torch.Tensor, rate: torch.Tensor, *,
            guidance: bool, a_max: float, delta: float, dt: float, q_min: torch.Tensor, q_max: torch.Tensor,
-           guide: str = "ik", qdot_field: torch.Tensor | None = None) -> torch.Tensor:
+           guide: str = "ik", qdot_field: torch.Tensor | None = None, residual_scale: float = 1.0) -> torch.Tensor:
     """(N, 6) ``q'`` from joints ``q``, action ``a`` in [-1, 1] and ``qdot_inv`` (N, 6),
     ``d_tar`` (N,) at ``q`` and the guidance ``rate`` (N,); ``qdot_field`` (N, 6) for the guides
-    ``field`` and ``residual``. The executed velocity is ``(q' - q) / dt`` (less than commanded
-    where a joint limit clips)."""
+    ``field`` and ``residual``; ``residual_scale`` is the share of ``a_max`` a residual correction
+    may add. The executed velocity is ``(q' - q) / dt`` (less than commanded where a joint limit clips)."""
     qdot = action * a_max
     if guide == "residual":
         g = torch.clamp(d_tar / delta, max=1.0)
         r = rate[:, None] if guidance else 1.0
-        qdot = bound(qdot_field + qdot * r * g[:, None], a_max)
+        qdot = bound(qdot_field + residual_scale * qdot * r * g[:, None], a_max)
     elif guidance:
         g = torch.clamp(d_tar / delta, max=1.0)
         r = rate[:, None]

@@ -49,7 +49,7 @@ def plan(frames, q, action, target, rate, R_hold, q_min, q_max, obstacle_pos, ob
         qdot_field = field.field_velocity(frames, target, obstacle_pos, cfg, field.FieldParams(), obstacle_vel)
     q_next = guidance.next_q(q, action, qdot_inv, d_tar, rate, guidance=cfg["guidance"], a_max=cfg["a_max"],
                              delta=cfg["reward"]["delta"], dt=cfg["dt"], q_min=q_min, q_max=q_max,
-                             guide=guide, qdot_field=qdot_field)
+                             guide=guide, qdot_field=qdot_field, residual_scale=cfg["residual_scale"])
     return d_tar, qdot_inv, q_next, (q_next - q) / cfg["dt"]
 
 
