@@ -210,8 +210,9 @@ def _go_on(run_dir: Path, progress: dict) -> str:
 @dataclasses.dataclass
 class _Run:
     """One run of a group being trained: its config, env, agent, buffer, generator of warm-up
-    actions and buffer samples, recorder, counts (as a checkpoint holds them) and
-    :func:`train_group`'s ``progress`` entry; the loop's own state is added by :func:`_loop`."""
+    actions and buffer samples, recorder and :func:`train_group`'s ``progress`` entry; the
+    counters a checkpoint holds (:data:`CHECKPOINT_COUNTS`); and the training loop's own state,
+    which :func:`_loop` sets up."""
 
     c: dict
     env: object
@@ -219,9 +220,48 @@ class _Run:
     buffer: object
     gen: torch.Generator
     progress: dict
-    counts: dict = dataclasses.field(default_factory=lambda: dict(
-        episodes_done=0, global_step=0, updates=0, update_credit=0.0, wall_time=0.0, file_index=0))
     recorder: object = None
+    # what a checkpoint holds, beside the weights and generators
+    episodes_done: int = 0
+    global_step: int = 0  # env steps, over all of the run's envs
+    updates: int = 0
+    update_credit: float = 0.0  # updates owed: updates_per_step per env step, paid whole
+    wall_offset: float = 0.0  # training seconds before this process (the checkpoint's wall_time)
+    file_index: int = 0  # the train MCAP file being written
+    # the loop's state (:func:`_loop`)
+    episodes: object = None  # dynarm.rollout.Episodes: the env's episodes and their records
+    obs: torch.Tensor | None = None
+    next_obs: torch.Tensor | None = None
+    info: dict | None = None
+    done: tuple | None = None  # (terminated, truncated) of the last step
+    recent: list = dataclasses.field(default_factory=list)  # the last 100 episodes' summaries
+    period_updates: int = 0  # updates since the last /train/metrics record
+    next_checkpoint: int = 0  # the episode count of the next checkpoint
+    t_updates: float = 0.0  # seconds in the group updates this run took part in
+    steps_at_start: int = 0  # global_step and updates when this process took the run up
+    updates_at_start: int = 0
+    bar: object = None  # its tqdm bar
+
+    @property
+    def device(self) -> torch.device:
+        return torch.device(self.c["device"])
+
+    @property
+    def task(self) -> dict:
+        return self.c["task"]
+
+    @property
+    def train_cfg(self) -> dict:
+        return self.c["train"]
+
+    @property
+    def n(self) -> int:
+        return self.env.num_envs
+
+
+# A checkpoint's counters: the keys save_checkpoint writes and a resume reads back (wall_time is
+# the run's training seconds so far, kept as wall_offset).
+CHECKPOINT_COUNTS = ("episodes_done", "global_step", "updates", "update_credit", "wall_time", "file_index")
 
 
 def _train(cs: list[dict], states: list[dict | None], progress: list[dict]) -> list[dict]:
@@ -259,12 +299,13 @@ def _train(cs: list[dict], states: list[dict | None], progress: list[dict]) -> l
                     buffer.load_state_dict(state["buffer"])
                     gen.set_state(state["gen"])
                     env.set_rng_state(state["env_rng"])
-                    run.counts = {k: state[k] for k in run.counts}
+                    for k in CHECKPOINT_COUNTS:
+                        setattr(run, "wall_offset" if k == "wall_time" else k, state[k])
                 # Files written after the checkpoint hold episodes that will be run again: keep them aside.
                 rundir.set_aside([p for p in sorted(mcap_dir.glob("train-*.mcap"))
-                                  if int(p.stem.split("-")[1]) >= run.counts["file_index"]], "after-checkpoint")
-            run.recorder = (RunRecorder(mcap_dir, "train", c, start_index=run.counts["file_index"]) if c["record"]
-                            else NullRecorder(run.counts["file_index"]))
+                                  if int(p.stem.split("-")[1]) >= run.file_index], "after-checkpoint")
+            run.recorder = (RunRecorder(mcap_dir, "train", c, start_index=run.file_index) if c["record"]
+                            else NullRecorder(run.file_index))
         group = AgentGroup([r.agent for r in runs])  # after loading: it shares the agents' optimizer state
         return _loop(runs, group)
     finally:
@@ -278,7 +319,7 @@ def _train(cs: list[dict], states: list[dict | None], progress: list[dict]) -> l
 
 
 def _loop(runs: list[_Run], group) -> list[dict]:
-    """The training loop of :func:`_train`: each run from its ``counts``, all stepped together, one
+    """The training loop of :func:`_train`: each run from its checkpoint counters, all stepped together, one
     env step each, and updated together; a run that has trained its episodes leaves the loop
     (its final agent saved) while the others go on. Returns :func:`train`'s figures, per run."""
     from tqdm import tqdm
@@ -288,18 +329,12 @@ def _loop(runs: list[_Run], group) -> list[dict]:
 
     t0 = time.perf_counter()
     for i, r in enumerate(runs):
-        c, n = r.c, r.env.num_envs
-        r.device, r.task, r.train_cfg, r.n = torch.device(c["device"]), c["task"], c["train"], n
-        r.episodes_done, r.global_step, r.updates = r.counts["episodes_done"], r.counts["global_step"], r.counts["updates"]
-        r.update_credit, r.wall_offset = r.counts["update_credit"], r.counts["wall_time"]
+        c = r.c
         r.episodes = Episodes(r.env, r.recorder, first_episode=r.episodes_done,
                               clock=lambda r=r: r.wall_offset + time.perf_counter() - t0)
         r.env.set_rate(_rate_now(r, guidance_rate))
         r.obs = r.episodes.start()
-        r.recent: list[dict] = []
-        r.period_updates = 0  # updates since the last /train/metrics record
         r.next_checkpoint = (r.episodes_done // r.train_cfg["checkpoint_every"] + 1) * r.train_cfg["checkpoint_every"]
-        r.t_updates = 0.0  # time in the group updates this run took part in
         r.steps_at_start, r.updates_at_start = r.global_step, r.updates
         r.bar = tqdm(total=c["episodes"], initial=r.episodes_done, unit="ep", disable=not c["progress"],
                      dynamic_ncols=True, position=i if len(runs) > 1 else None,
@@ -383,12 +418,12 @@ def _record(r: _Run, t0: float, guidance_rate) -> bool:
         every = train_cfg["checkpoint_every"]
         r.next_checkpoint = (r.episodes_done // every + 1) * every
         with cli.signals_deferred():  # the new file and the checkpoint naming it, both or neither
-            file_index = r.recorder.rotate()
+            r.file_index = r.recorder.rotate()
             rundir.save_checkpoint(
                 Path(c["run_dir"]) / "checkpoints" / "latest.pt", rundir.config_identity(c), agent=r.agent.state_dict(),
                 buffer=r.buffer.state_dict(), gen=r.gen.get_state(), env_rng=r.env.rng_state(),
                 episodes_done=r.episodes_done, global_step=r.global_step, updates=r.updates,
-                update_credit=r.update_credit, wall_time=r.wall_offset + time.perf_counter() - t0, file_index=file_index)
+                update_credit=r.update_credit, wall_time=r.wall_offset + time.perf_counter() - t0, file_index=r.file_index)
             progress["checkpoint"] = r.episodes_done
     if r.episodes_done >= c["episodes"]:
         return True

@@ -149,7 +149,7 @@ def test_a_bad_task_file_names_the_file(tmp_path, monkeypatch):
 
 
 def test_execution_switches_are_marked_in_the_schema():
-    assert config.execution_switches() == ("guidance", "adaptive_reward", "guide", "observation",
+    assert config.execution_switches() == ("guidance", "adaptive_reward", "guide", "residual_scale", "observation",
                                            "done_outside_blend", "ee_only", "ik_orientation")
 
 
