@@ -74,7 +74,9 @@ def report(c: dict, stats: dict, results: dict | None, out=sys.stdout) -> None:
         say("  mcap/eval-*.mcap, eval/results.{json,md}   the evaluation, every step and its Table 3 columns")
     if results and short_of_budget(c):
         say()
-        say(f"{stats['episodes']} episodes are far too few to learn this task: the paper trains "
+        # "too few" only where the run shows it: a shorter screen of an easier variant can learn
+        few = "far too few to learn this task" if results["success_pct"] < 50 else "fewer than the paper's budget"
+        say(f"{stats['episodes']} episodes are {few}: the paper trains "
             f"{c['task']['train_episodes']:,} (about an hour on two CPU cores).")
         shipped = shipped_run(c)
         if shipped is None:

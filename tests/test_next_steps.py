@@ -34,6 +34,14 @@ def test_a_short_run_is_told_so_and_shown_the_shipped_policy_on_its_scenes():
         assert line in text
 
 
+def test_a_short_run_that_learned_is_not_told_it_cannot():
+    out = io.StringIO()
+    next_steps.report(_config(episodes=3000), dict(episodes=3000, env_steps=1, updates=1),
+                      dict(trials=3, success_pct=100.0), out=out)
+    text = out.getvalue()
+    assert "far too few" not in text and "3000 episodes are fewer than the paper's budget: the paper trains 10,000" in text
+
+
 def test_a_full_run_is_not_told_it_is_short():
     out = io.StringIO()
     next_steps.report(_config(episodes=10000), dict(episodes=10000, env_steps=1, updates=1),
