@@ -293,6 +293,15 @@ def test_a_refused_checkpoint_write_keeps_the_previous_checkpoint(tmp_path, monk
 
 # ---------------------------------------------------------------------------- signals, in the process
 def test_signals_wait_for_a_write_to_end_and_sigterm_is_an_interruption():
+    # Python's own SIGINT handler, even where the test runs as a background job (whose shell ignores SIGINT)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _signals_wait()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _signals_wait():
     with cli.sigterm_interrupts():
         done = []
         with pytest.raises(cli.Terminated):
