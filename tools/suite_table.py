@@ -128,13 +128,7 @@ def suite_summary(df: pl.DataFrame, baselines: dict) -> str:
             return (str(task), setting_order(setting), ALGO_ORDER.get(algo, 9), str(algo),
                     variant_order.get(variant, 9), str(variant))
 
-        for keys, g in sorted(df.group_by(group), key=lambda kv: order(*kv[0])):
-            task, setting, algo, variant = keys
-            cells = []
-            for s in sets:
-                v = g.filter(pl.col("set") == s)["success_pct"]
-                cells.append("–" if v.len() == 0 else f"{v.mean():.1f} [{v.min():.1f}–{v.max():.1f}] ({v.len()})")
-            lines.append(f"| {task} ({setting}) {algo} {variant} | " + " | ".join(cells) + " |")
+        lines += _over_seeds_rows(df, "success_pct", 1, sets, group, order)
         lines += ["", *_h2h_across_runs(df, baselines, sets, group, order)]
         lines += ["", "## Per run", "", "Success % [Wilson 95 %] · collision % · timeout %; "
                   "steps over all trials / over successes.", "",
@@ -198,14 +192,21 @@ def _path_ratios(df: pl.DataFrame, sets: list[str], group: list[str], order) -> 
     lines = ["", "Tip path against the potential field's where both succeed: per run the median over those scenes "
              "of policy ÷ field (1.20 is 20 % longer), then the mean over seeds [min–max] (n seeds).", "",
              "| Policy: path ÷ potential field's | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
-    for keys, g in sorted(have.group_by(group), key=lambda kv: order(*kv[0])):
+    return lines + _over_seeds_rows(have, "potential_field_path_ratio", 2, sets, group, order)
+
+
+def _over_seeds_rows(df: pl.DataFrame, column: str, digits: int, sets: list[str], group: list[str], order) -> list[str]:
+    """One table row per policy (``group``, sorted by ``order``): per set, ``column``'s mean [min–max]
+    (n seeds) over its runs, ``–`` where it has none."""
+    rows = []
+    for keys, g in sorted(df.group_by(group), key=lambda kv: order(*kv[0])):
         task, setting, algo, variant = keys
         cells = []
         for s in sets:
-            r = g.filter(pl.col("set") == s)["potential_field_path_ratio"]
-            cells.append("–" if r.len() == 0 else f"{r.mean():.2f} [{r.min():.2f}–{r.max():.2f}] ({r.len()})")
-        lines.append(f"| {task} ({setting}) {algo} {variant} | " + " | ".join(cells) + " |")
-    return lines
+            v = g.filter(pl.col("set") == s)[column]
+            cells.append("–" if v.len() == 0 else f"{v.mean():.{digits}f} [{v.min():.{digits}f}–{v.max():.{digits}f}] ({v.len()})")
+        rows.append(f"| {task} ({setting}) {algo} {variant} | " + " | ".join(cells) + " |")
+    return rows
 
 
 def _set_order(df: pl.DataFrame, baselines: dict) -> list[str]:
