@@ -547,6 +547,104 @@ def test_compiled_kernels_fall_back_to_eager_once_with_a_warning():
     assert kernels._is_compile_error(OSError()) and not kernels._is_compile_error(ValueError())
 
 
+# ------------------------------------------------------------------------- what the geometry/kernels re-run left
+def test_geometry_makes_its_tensors_on_the_device_of_its_inputs():
+    # The meta device computes shapes only and refuses to mix with another device's tensors, so a
+    # helper tensor made on the default device (CPU) instead of the inputs' fails here as on CUDA.
+    from dynarm import arm
+
+    cfg = _kernel_cfg()
+    meta = {"device": "meta", "dtype": torch.float64}
+    q, centres, seg = torch.empty(4, 6, **meta), torch.empty(4, 2, 3, **meta), torch.empty(4, 3, 2, 3, **meta)
+    assert geometry.segment_cylinder_distance(seg, centres, 0.1, 0.2).shape == (4, 3, 2)
+    assert geometry.table_clearance(seg, torch.empty(3, **meta), cfg["table"]).shape == (4,)
+    frames = arm.forward_kinematics(q)
+    assert geometry.obstacle_distances(frames, centres, cfg).shape == (4, 6, 2)
+    assert geometry.obstacle_distances(frames, centres, dict(cfg, ee_only=True)).shape == (4, 1, 2)
+    assert geometry.start_clearance(q, centres, cfg).device.type == "meta"
+
+
+def test_table_clearance_keeps_the_segments_dtype():
+    # float64 throughout: samples at k/20 that are not binary fractions (here 6/20) move by ~1e-8 m
+    # if made in float32. From the base out to x 1 rising as z = 0.1 + x, over an opening of half
+    # width 0.28: the lowest point counted is the sample at x 0.3.
+    out = _t(0.0, 0.0, 0.1, 1.0, 0.0, 1.1).reshape(1, 1, 2, 3)
+    got = geometry.table_clearance(out, _t(0.0), {"top_z": 0.0, "hole_half_width": 0.28})
+    assert got.dtype == torch.float64 and abs(got.item() - 0.4) < 1e-15
+    # float32 segments stay float32 whatever the radii's dtype
+    assert geometry.table_clearance(out.float(), _t(0.0), {"top_z": 0.0, "hole_half_width": 0.28}).dtype == torch.float32
+
+
+@pytest.mark.parametrize("edge", [(0.3, 0.0), (0.3, 0.1), (0.0, -0.3), (-0.1, 0.3)])
+def test_the_openings_edge_belongs_to_the_table(edge):
+    # a capsule standing exactly on the opening's edge in x or in y (and inside it in the other) is
+    # over the table: its lowest point, z 0.4, counts
+    x, y = edge
+    seg = _t(x, y, 0.6, x, y, 0.4).reshape(1, 1, 2, 3)
+    got = geometry.table_clearance(seg, _t(0.0), {"top_z": 0.1, "hole_half_width": 0.3})
+    assert got.tolist() == pytest.approx([0.3], abs=1e-12)
+
+
+@pytest.mark.parametrize("overrides, field_calls", [({}, 0), ({"guidance": False}, 0), ({"guide": "field"}, 1),
+                                                    ({"guide": "field", "guidance": False}, 0), ({"guide": "residual"}, 1),
+                                                    ({"guide": "residual", "guidance": False}, 1)])
+def test_plan_computes_the_potential_field_only_for_the_steps_that_use_it(monkeypatch, overrides, field_calls):
+    # the field costs about as much as the IK step; the IK guide and the unguided field never read it
+    from dynarm import arm
+    from dynarm.task import field, kernels
+
+    calls = []
+    real = field.field_velocity
+    monkeypatch.setattr(field, "field_velocity", lambda *a, **kw: calls.append(1) or real(*a, **kw))
+    q, frames, target, action, rate, r_hold, pos, vel = _kernel_inputs()
+    kernels.plan(frames, q, action, target, rate, r_hold, arm.Q_MIN.float(), arm.Q_MAX.float(), pos, vel,
+                 cfg=_kernel_cfg(**overrides))
+    assert len(calls) == field_calls
+
+
+def test_eager_kernels_receive_every_positional_and_keyword_argument():
+    from dynarm.task import kernels
+
+    cfg = _kernel_cfg()
+    q, _, target, _, _, _, pos, _ = _kernel_inputs()
+    expect = kernels.measure(q, target, pos, cfg=cfg)
+
+    def broken(*args, **kwargs):
+        raise OSError("no compiler")
+
+    eager = kernels.StepKernels(cfg, rewards.reward_table(cfg), compile=True)
+    eager.compiled = False  # after a fall-back: every call goes to the eager kernel
+    falling = kernels.StepKernels(cfg, rewards.reward_table(cfg), compile=True)
+    falling.measure.fn = broken  # the call that falls back runs the eager kernel itself
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for k in (eager, falling):
+            got = k.measure(q, target, obstacle_pos=pos)
+            assert all(torch.equal(a, b) for a, b in zip(got, expect, strict=True))
+
+
+def test_the_fall_back_warning_points_at_the_caller_and_quotes_200_characters_of_the_error():
+    from dynarm.task import kernels
+
+    cfg = _kernel_cfg()
+    q, _, target, _, _, _, pos, _ = _kernel_inputs()
+    k = kernels.StepKernels(cfg, rewards.reward_table(cfg), compile=True)
+
+    def broken(*args, **kwargs):
+        raise OSError("x" * 199 + "yz\nsecond line")
+
+    k.measure.fn = broken
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        k.measure(q, target, pos)
+    (w,) = caught
+    # the line that stepped (here, this file), not the kernels' own; under the mutation check
+    # (`nox -s mutants`) mutmut's trampoline stands between the two, one frame in
+    assert w.filename == __file__ or w.filename.endswith(os.path.join("mutmut", "mutation", "trampoline.py"))
+    assert not w.filename.endswith("kernels.py")
+    assert str(w.message).startswith("torch.compile failed (OSError: " + "x" * 199 + "y); ")
+
+
 # ------------------------------------------------------------------------- the suite's scenarios
 # Scenarios 0-5 of each set for DynArmEnv2, recorded once from the generator: per array, the sum over
 # each scenario of value x (its 1-based position in the flattened array). A change to the generator

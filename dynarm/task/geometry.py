@@ -44,6 +44,8 @@ def cylinder_sdf(p: torch.Tensor, centre: torch.Tensor, radius: float, half_heig
 # function is convex), so the finest sample's neighbourhood brackets the minimum. 33
 # then 17 samples put the sample spacing under 3 mm on the 0.73 m upper arm; near a
 # smooth minimum the error is second order (well under 0.1 mm).
+# Each round: (samples, half width of the window around the previous round's nearest sample;
+# None: the whole segment).
 _ROUNDS = ((33, None), (17, 1.0 / 32))
 
 
@@ -58,12 +60,11 @@ def segment_cylinder_distance(
     a = seg[:, :, None, 0, :]  # (N, C, 1, 3)
     ab = seg[:, :, None, 1, :] - a
     cen = centre[:, None, :, None, :]  # (N, 1, M, 1, 3)
-    lo = torch.zeros(seg.shape[0], seg.shape[1], centre.shape[1], 1, dtype=seg.dtype, device=seg.device)
-    best = None
+    lo = None  # the previous round's nearest sample along each segment, (N, C, M, 1)
     for k, half_width in _ROUNDS:
         u = torch.linspace(0.0, 1.0, k, dtype=seg.dtype, device=seg.device)
-        if half_width is None:
-            t = u.expand(*lo.shape[:-1], k)
+        if lo is None:
+            t = u.expand(seg.shape[0], seg.shape[1], centre.shape[1], k)
         else:
             t = (lo - half_width + 2 * half_width * u).clamp(0.0, 1.0)
         pts = a[..., None, :] + t[..., None] * ab[..., None, :]  # (N, C, M, k, 3)
