@@ -99,21 +99,7 @@ def mutants(session: nox.Session) -> None:
     surviving mutant's diff and, per module, the mutants tried, killed and surviving. Slow (see the
     README's developer section), so not part of the test suite or CI. `-- NAME_GLOB ...` runs only
     mutants whose names match (e.g. `"dynarm.task.rewards.*"`)."""
-    if TORCH:
-        session.install(TORCH)
-    session.install(".[test]", MUTMUT)
-    # The tests must import the mutated copy only: no installed dynarm (an editable install's finder
-    # would map dynarm.tools to the real tools/ folder, bypassing the copy).
-    session.run("python", "-m", "pip", "uninstall", "-y", "-q", "dynarm")
-    scratch = Path(session.create_tmp()).resolve() / "mutants-copy"
-    shutil.rmtree(scratch, ignore_errors=True)
-    # The installed layout (tools/ as dynarm/tools, tasks/ as dynarm/task_configs), so that mutmut's copy
-    # of dynarm/ is the whole package.
-    shutil.copytree("dynarm", scratch / "dynarm", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree("tools", scratch / "dynarm" / "tools", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree("tasks", scratch / "dynarm" / "task_configs")
-    shutil.copytree("tests", scratch / "tests", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree("results", scratch / "results")  # committed runs some of the tests read
+    scratch = _scratch_copy(session, "mutants-copy", MUTMUT)
     settings = {"source_paths": ["dynarm"], "only_mutate": list(MUTATED), "also_copy": ["results"],
                 "process_isolation": "forkserver",
                 "pytest_add_cli_args": ["-p", "no:cacheprovider", "-k", f"not ({' or '.join(MUTANT_SLOW_TESTS)})"],
@@ -131,6 +117,110 @@ def mutants(session: nox.Session) -> None:
         t = tally[module]
         session.log(f"{module:<28} {t['tried']:>6} {t['killed']:>6} {t['survived']:>8} {t['no test']:>8}")
     session.log(f"{len(survivors)} surviving mutants" + (": " + " ".join(survivors) if survivors else ""))
+
+
+def _scratch_copy(session: nox.Session, name: str, *extra: str) -> Path:
+    """Install the project's dependencies (and ``extra``) without the project itself, and copy the
+    package into a scratch folder ``name`` in the installed layout (tools/ as dynarm/tools, tasks/ as
+    dynarm/task_configs), with the tests and the committed results some of them read. The tests then
+    import the copy only: an editable install's finder would map dynarm.tools to the real tools/."""
+    if TORCH:
+        session.install(TORCH)
+    session.install(".[test]", *extra)
+    session.run("python", "-m", "pip", "uninstall", "-y", "-q", "dynarm")
+    scratch = Path(session.create_tmp()).resolve() / name
+    shutil.rmtree(scratch, ignore_errors=True)
+    shutil.copytree("dynarm", scratch / "dynarm", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree("tools", scratch / "dynarm" / "tools", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree("tasks", scratch / "dynarm" / "task_configs")
+    shutil.copytree("tests", scratch / "tests", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree("results", scratch / "results")
+    return scratch
+
+
+# One deliberate bug at a time, each where a silent change alters the science, against the tests that
+# name the behaviour it breaks: `named`, the tests that once let it through, and `added`, the tests
+# written to catch it. (what, file in the installed layout, text, its replacement, named, added)
+SEEDED_BUGS = (
+    ("R_target's sign flipped", "dynarm/task/rewards.py",
+     "return (d_tar_prev - d_tar) * gain", "return (d_tar - d_tar_prev) * gain",
+     ("tests/test_task.py::test_info_reward_is_the_blend_of_its_terms",
+      "tests/test_task.py::test_variants_execute_and_reward_as_declared",
+      "tests/test_task_parts.py::test_terms_batched_equal_the_single_term_functions"),
+     ("tests/test_reward_from_state.py",)),
+    ("beta = sigmoid (half the steepness)", "dynarm/task/rewards.py",
+     "return (torch.tanh(k_o * (d_obs - d_b)) + 1.0) / 2.0", "return torch.sigmoid(k_o * (d_obs - d_b))",
+     ("tests/test_task_kernels.py",), ("tests/test_reward_from_state.py",)),
+    ("Wilson interval -> Clopper-Pearson", "dynarm/trial_stats.py", 'method="wilson"', 'method="exact"',
+     ("tests/test_suite.py::test_table3_both_ways_and_wilson_intervals",),
+     ("tests/test_trial_stats.py::test_table3_success_interval_is_wilsons",
+      "tests/test_trial_stats.py::test_table3_timeout_interval_is_wilsons")),
+    ("bootstrap 90 % instead of 95 %", "dynarm/tools/stats.py",
+     "a = (1 - confidence) / 2\n    lo, hi = np.percentile(samples", "a = (1 - 0.90) / 2\n    lo, hi = np.percentile(samples",
+     ("tests/test_tools.py::test_stratified_bootstrap_hand_computed",
+      "tests/test_tools.py::test_aggregate_and_improvement_hand_computed"),
+     ("tests/test_trial_stats.py::test_bootstrap_interval_is_95_percent",
+      "tests/test_science_mutants.py::test_bootstrap_level_is_the_confidence")),
+    ("suite digest hashes only the seed", "dynarm/task/suite.py",
+     "hashlib.sha256(json.dumps(key, sort_keys=True)", 'hashlib.sha256(json.dumps({"seed": self.seed}, sort_keys=True)',
+     ("tests/test_suite.py",), ("tests/test_suite_digest.py",)),
+    ("registered MCAP schema: vectors one item too many", "dynarm/recording.py",
+     '"minItems": n, "maxItems": n}', '"minItems": n + 1, "maxItems": n + 1}',
+     ("tests/test_train.py::test_smoke_run_writes_a_complete_dataset", "tests/test_mcap_visual.py",
+      "tests/test_tools.py::test_data_doc_lists_every_field"),
+     ("tests/test_mcap_schemas.py",)),
+    ("potential field without its look-ahead", "dynarm/task/field.py",
+     "lookahead: float = 0.1", "lookahead: float = 0.0",
+     ("tests/test_baselines.py::test_potential_field_solves_the_evaluation_scenarios",
+      "tests/test_baselines.py::test_field_is_batched"),
+     ("tests/test_baselines.py::test_field_look_ahead_is_what_solves_a_crossing_scene",)),
+    ("evaluation cylinders wander", "dynarm/task/obstacles.py",
+     "self.vel = torch.where(self.eval_mask[:, None, None], self.vel, vel)", "self.vel = vel",
+     ("tests/test_task.py::test_eval_scenarios_are_fixed",),
+     ("tests/test_task_parts.py::test_evaluation_obstacles_move_on_straight_lines",)),
+)
+
+
+@nox.session
+def seeded_bugs(session: nox.Session) -> None:
+    """Puts each of :data:`SEEDED_BUGS` into a scratch copy in turn and runs the tests that name it;
+    prints, per bug, whether the `named` and the `added` tests catch it (a test fails). Checks first that
+    all those tests pass without a bug. Slow (the named tests include whole runs: minutes), not in CI."""
+    import subprocess
+
+    scratch = _scratch_copy(session, "seeded-bugs-copy")
+    python = str(Path(session.bin) / "python")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+    def pytest(tests) -> tuple[int, str]:
+        done = subprocess.run([python, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests], cwd=scratch,
+                              env=env, capture_output=True, text=True)
+        return done.returncode, (done.stdout.strip().splitlines() or [""])[-1]
+
+    every = sorted({t for *_, named, added in SEEDED_BUGS for t in (*named, *added)})
+    code, last = pytest(every)
+    if code != 0:
+        session.error(f"without a bug the tests do not pass ({last}): nothing to measure")
+    rows = []
+    for what, file, text, bug, named, added in SEEDED_BUGS:
+        path = scratch / file
+        source = path.read_text()
+        if source.count(text) != 1:
+            rows.append((what, "the bug no longer applies: its text is not in " + file, ""))
+            continue
+        path.write_text(source.replace(text, bug))
+        try:
+            verdicts = []
+            for tests in (named, added):
+                code, last = pytest(tests)
+                verdicts.append({0: "missed", 1: "caught"}.get(code, f"error (exit {code})") + f": {last}")
+        finally:
+            path.write_text(source)
+        rows.append((what, *verdicts))
+    session.log("| bug put in | tests that once let it through | tests added for it |")
+    session.log("|---|---|---|")
+    for row in rows:
+        session.log("| " + " | ".join(row) + " |")
 
 
 def _mutant_tally(mutants_dir: Path) -> tuple[dict[str, Counter], list[str]]:

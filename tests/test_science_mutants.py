@@ -670,6 +670,17 @@ def test_suite_scenarios_are_the_recorded_ones(name):
         assert (x * np.arange(1, x.shape[1] + 1)).sum(1).tolist() == pytest.approx(sums, abs=1e-8), key
 
 
+def test_suite_indices_of_any_shape_are_read_flattened_and_negative_ones_refused():
+    from dynarm.config import load_task_config
+    from dynarm.task.suite import get_set
+
+    crossing = get_set("crossing", load_task_config("DynArmEnv2"))
+    flat, square = crossing([0, 1, 2, 3]), crossing(np.arange(4).reshape(2, 2))
+    assert all(torch.equal(flat[k], square[k]) for k in flat)
+    with pytest.raises(ValueError, match=r"^scenario indices must be >= 0, got \[3, -1\]$"):
+        crossing([3, -1])
+
+
 # ------------------------------------------------------------------------- statistics: inputs and edges
 def test_statistics_read_none_as_a_missing_value():
     # scores arrive as lists with None for a run without the metric: None is NaN (float dtype), not an error

@@ -97,7 +97,8 @@ class ScenarioSet:
                 "params": copy.deepcopy(self.params)}
 
     def __call__(self, indices) -> dict[str, torch.Tensor]:
-        """Scenarios ``indices`` as float64 CPU tensors, keys as :func:`make_scenarios`'."""
+        """Scenarios ``indices`` (integers, any shape, read flattened) as float64 CPU tensors, keys as
+        :func:`make_scenarios`'."""
         idx = [int(i) for i in np.asarray(indices, dtype=np.int64).reshape(-1)]
         if any(i < 0 for i in idx):
             raise ValueError(f"scenario indices must be >= 0, got {idx}")
