@@ -189,6 +189,8 @@ def seeded_bugs(session: nox.Session) -> None:
     import subprocess
 
     scratch = _scratch_copy(session, "seeded-bugs-copy")
+    # tools.datadoc finds docs/ beside the folder that holds tools/, here the copied package
+    shutil.copytree("docs", scratch / "dynarm" / "docs")
     python = str(Path(session.bin) / "python")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -200,7 +202,8 @@ def seeded_bugs(session: nox.Session) -> None:
     every = sorted({t for *_, named, added in SEEDED_BUGS for t in (*named, *added)})
     code, last = pytest(every)
     if code != 0:
-        session.error(f"without a bug the tests do not pass ({last}): nothing to measure")
+        session.error(f"without a bug the tests do not pass ({last}): nothing to measure; see them with "
+                      f"`cd {scratch} && python -m pytest {' '.join(every)}`")
     rows = []
     for what, file, text, bug, named, added in SEEDED_BUGS:
         path = scratch / file
