@@ -10,6 +10,7 @@ function, so the two never disagree.
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections.abc import Iterable, Mapping
 
@@ -19,7 +20,7 @@ OUTCOMES = ("success", "collision", "timeout")
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     """Wilson score interval for a binomial proportion (scipy's implementation); (nan, nan) for n = 0."""
     if n <= 0:
-        return (float("nan"), float("nan"))
+        return (math.nan, math.nan)
     import scipy.stats  # (imported here: a second or so, and only evaluations need it)
 
     ci = scipy.stats.binomtest(int(successes), int(n)).proportion_ci(confidence_level=confidence, method="wilson")

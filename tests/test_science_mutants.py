@@ -57,6 +57,21 @@ def test_r_energy_hand_values_over_the_last_axis():
     assert rewards.r_energy(qdot[None].repeat(3, 1, 1)).shape == (3, 2)
 
 
+def test_r_detour_hand_values_over_the_last_axis():
+    # steps of 0.05 m (a 3-4-5 triangle) with 0.01 m of progress, and one straight at the target
+    ee_prev = torch.zeros(2, 2, 3, dtype=torch.float64)
+    ee = _t(0.0, 0.03, 0.04, 0.0, 0.0, 0.02).reshape(1, 2, 3).repeat(2, 1, 1)
+    got = rewards.r_detour(ee_prev, ee, _t(0.5, 0.3).expand(2, 2), _t(0.49, 0.28).expand(2, 2))
+    assert got.shape == (2, 2)  # batched over leading axes: each row of the last axis is one tip
+    assert got.flatten().tolist() == pytest.approx([-0.04, 0.0, -0.04, 0.0], abs=1e-12)
+
+
+def test_r_done_takes_the_default_dtype_and_the_flags_device():
+    flags = torch.zeros(4, dtype=torch.bool, device="meta")
+    out = rewards.r_done(flags, flags, 30.0, -15.0)
+    assert out.device.type == "meta" and out.dtype == torch.get_default_dtype()
+
+
 def test_beta_hand_values():
     # (tanh(k_o (d - d_b)) + 1) / 2 = 1 / (1 + exp(-2 k_o (d - d_b)))
     d = _t(0.0, 0.05, 0.1, 0.3)

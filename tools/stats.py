@@ -49,6 +49,7 @@ they are.
 
 from __future__ import annotations
 
+import math
 import zlib
 from dataclasses import dataclass
 from collections.abc import Callable, Sequence
@@ -81,7 +82,7 @@ def iqm(scores) -> float:
     """Interquartile mean of all values (rliable.metrics.aggregate_iqm)."""
     x = np.asarray(scores, dtype=float).ravel()
     x = x[np.isfinite(x)]
-    return float(scipy.stats.trim_mean(x, proportiontocut=0.25)) if x.size else float("nan")
+    return float(scipy.stats.trim_mean(x, proportiontocut=0.25)) if x.size else math.nan
 
 
 def _mean_last2(x: np.ndarray) -> np.ndarray:
@@ -118,7 +119,7 @@ def stratified_bootstrap_ci(
     point = float(stat(x))
     n, k = x.shape
     if n < 2:
-        return point, float("nan"), float("nan")
+        return point, math.nan, math.nan
     rng = rng if rng is not None else np.random.default_rng(0)
     idx = rng.integers(0, n, size=(reps, n, k))
     samples = stat(np.take_along_axis(np.broadcast_to(x, (reps, n, k)), idx, axis=1))
@@ -151,10 +152,10 @@ def probability_of_improvement(
     xs = [np.asarray(v, float) for v in x_by_task]
     ys = [np.asarray(v, float) for v in y_by_task]
     if len(xs) != len(ys) or not xs or any(len(a) == 0 for a in xs + ys):
-        return float("nan"), float("nan"), float("nan")
+        return math.nan, math.nan, math.nan
     point = float(np.mean([_p_greater(a, b) for a, b in zip(xs, ys)]))
     if all(len(a) < 2 and len(b) < 2 for a, b in zip(xs, ys)):
-        return point, float("nan"), float("nan")
+        return point, math.nan, math.nan
     rng = rng if rng is not None else np.random.default_rng(0)
     per_task = []
     for a, b in zip(xs, ys):
@@ -222,7 +223,7 @@ def convergence_episode(episodes, returns, params: ConvergenceParams = Convergen
     r = np.asarray(returns, dtype=float)
     n = r.size
     if n == 0:
-        return {"episode": None, "final_level": float("nan"), "band": float("nan"), "window": 0}
+        return {"episode": None, "final_level": math.nan, "band": math.nan, "window": 0}
     w = effective_window(n, params)
     s = smooth(r, w)
     final = float(s[-1])

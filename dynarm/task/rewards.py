@@ -20,7 +20,7 @@ import torch
 
 def r_target(d_tar_prev: torch.Tensor, d_tar: torch.Tensor, delta: float) -> torch.Tensor:
     """Progress toward the target, amplified by delta/d_tar inside the delta ball."""
-    gain = torch.where(d_tar > delta, torch.ones_like(d_tar), delta / d_tar.clamp_min(1e-6))
+    gain = delta / d_tar.clamp(1e-6, delta)  # 1 outside the ball (delta / delta), delta / d_tar inside
     return (d_tar_prev - d_tar) * gain
 
 
@@ -40,9 +40,8 @@ def r_avoid(d_obs: torch.Tensor, rho: float, d_b: float | None = None) -> torch.
 
 def r_done(success: torch.Tensor, collision: torch.Tensor, success_bonus: float, collision_penalty: float) -> torch.Tensor:
     """Terminal bonus on reaching the target, penalty on collision (collision wins a tie)."""
-    zero = torch.zeros(success.shape, dtype=torch.get_default_dtype(), device=success.device)
-    out = torch.where(success, zero + success_bonus, zero)
-    return torch.where(collision, zero + collision_penalty, out)
+    # python numbers: the result takes the default dtype and the flags' device
+    return torch.where(collision, collision_penalty, torch.where(success, success_bonus, 0.0))
 
 
 def r_energy(qdot: torch.Tensor) -> torch.Tensor:
