@@ -82,11 +82,6 @@ def _no_params(rw: dict) -> dict:
     return {}
 
 
-def _from_block(*keys: str) -> Callable[[dict], dict]:
-    """Parameters that are entries of the reward block, under the same names."""
-    return lambda rw: {k: rw[k] for k in keys}
-
-
 @dataclass(frozen=True)
 class RewardTerm:
     """One term of the reward, declared as Isaac Lab's ``RewTerm(func, weight, params)``:
@@ -103,15 +98,25 @@ class RewardTerm:
     description: str = ""  # what the step records say of it
 
 
+# Each term's keyword arguments from the task's reward block (functions the tests reach when they
+# compute a reward, unlike a factory called once at import).
+def _target_params(rw: dict) -> dict:
+    return {"delta": rw["delta"]}
+
+
 def _avoid_params(rw: dict) -> dict:
     return {"rho": rw["rho"], "d_b": rw["d_b"] if rw["avoid"] == "bounded" else None}
 
 
-R_TARGET = RewardTerm("R_target", 1.0, "beta", r_target, ("d_tar_prev", "d_tar"), _from_block("delta"),
+def _done_params(rw: dict) -> dict:
+    return {"success_bonus": rw["success_bonus"], "collision_penalty": rw["collision_penalty"]}
+
+
+R_TARGET = RewardTerm("R_target", 1.0, "beta", r_target, ("d_tar_prev", "d_tar"), _target_params,
                       "approach reward term")
 R_AVOID = RewardTerm("R_avoid", 1.0, "beta", r_avoid, ("d_obs",), _avoid_params, "obstacle-distance penalty term")
 R_DONE = RewardTerm("R_done", 1.0, "beta", r_done, ("success", "collision"),
-                    _from_block("success_bonus", "collision_penalty"),
+                    _done_params,
                     "terminal term: +30 success, -15 collision, else 0")
 R_ENERGY = RewardTerm("R_energy", 1.0, "energy", r_energy, ("qdot",), _no_params,
                       "energy penalty term, -sum tanh(qdot^2)")
