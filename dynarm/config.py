@@ -48,7 +48,7 @@ TASKS_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parent
 
 # The version of the run-config layout that new runs write (``config_version``); :func:`migrate`
 # brings an older one to it.
-CONFIG_VERSION = 4
+CONFIG_VERSION = 5
 
 
 def available_tasks() -> list[str]:
@@ -243,6 +243,11 @@ class TaskConfig:
     # residual guide: the share of a_max the policy's correction may add to the field's velocity (1: all
     # of it); below 1 the field keeps the larger say in where the arm goes
     residual_scale: Annotated[Number, Gt(0), Le(1)] = dataclasses.field(default=1.0, metadata=EXECUTION)
+    # residual guide: within this clearance (m) of the cylinders the correction's share rises linearly from
+    # residual_scale (at it) to residual_scale_near (at contact), so that a small bound far from them (short
+    # paths) need not leave the arm too slow for a fast cylinder near it; 0: residual_scale everywhere
+    residual_near: NonNegative = dataclasses.field(default=0.0, metadata=EXECUTION)
+    residual_scale_near: Annotated[Number, Gt(0), Le(1)] = dataclasses.field(default=1.0, metadata=EXECUTION)
     # paper (12 numbers) | extended (+ obstacles rel. to the tip, + their velocities)
     observation: Choice("paper", "extended") = dataclasses.field(default="paper", metadata=EXECUTION)
     done_outside_blend: Flag = dataclasses.field(default=False, metadata=EXECUTION)  # true: R_done added outside the beta blend
@@ -710,9 +715,16 @@ def _to_version_4(c: dict) -> None:
     _fill_task(c, "residual_scale", 1.0)
 
 
+def _to_version_5(c: dict) -> None:
+    """Version 4: the residual correction's share the same everywhere."""
+    _fill_task(c, "residual_near", 0.0)
+    _fill_task(c, "residual_scale_near", 1.0)
+
+
 # MIGRATIONS[v] brings a run config of version v to v + 1, in place. A parameter added to the
 # schema that older runs lack gets a new step here (and CONFIG_VERSION goes up by one).
-MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1, _to_version_2, _to_version_3, _to_version_4)
+MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1, _to_version_2, _to_version_3, _to_version_4,
+                                                  _to_version_5)
 assert len(MIGRATIONS) == CONFIG_VERSION
 
 

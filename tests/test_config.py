@@ -149,8 +149,9 @@ def test_a_bad_task_file_names_the_file(tmp_path, monkeypatch):
 
 
 def test_execution_switches_are_marked_in_the_schema():
-    assert config.execution_switches() == ("guidance", "adaptive_reward", "guide", "residual_scale", "observation",
-                                           "done_outside_blend", "ee_only", "ik_orientation")
+    assert config.execution_switches() == ("guidance", "adaptive_reward", "guide", "residual_scale", "residual_near",
+                                           "residual_scale_near", "observation", "done_outside_blend", "ee_only",
+                                           "ik_orientation")
 
 
 # ---------------------------------------------------------------------------- one line per bad value

@@ -191,6 +191,25 @@ def test_next_q_residual_scale_hand_values():
     assert guidance.next_q(q, action, none, _t(0.3), _t(1.0), **kw)[0].tolist() == pytest.approx([0.02, 0.08, 0, 0, 0, 0])
 
 
+def test_correction_share_hand_values():
+    # 0.3 from 0.15 m on, 1 at contact, halfway between at 0.075 m; the shares below 0 m are contact's
+    d = _t(0.3, 0.15, 0.075, 0.0, -0.01)
+    got = guidance.correction_share(d, scale=0.3, scale_near=1.0, near=0.15)
+    assert got.tolist() == pytest.approx([0.3, 0.3, 0.65, 1.0, 1.0], abs=1e-12)
+
+
+def test_next_q_takes_a_share_per_env():
+    # two envs, the same field velocity and action: shares 0.25 and 1 add 0.2 and 0.8 rad/s on joint 2
+    q, field_v = torch.zeros(2, 6, dtype=torch.float64), _t(0.2, 0, 0, 0, 0, 0).expand(2, 6)
+    kw = dict(guidance=True, a_max=0.8, delta=0.1, dt=0.1, q_min=torch.full((6,), -3.0, dtype=torch.float64),
+              q_max=torch.full((6,), 3.0, dtype=torch.float64), guide="residual", qdot_field=field_v)
+    action = _t(0, 1.0, 0, 0, 0, 0).expand(2, 6)
+    got = guidance.next_q(q, action, torch.zeros(2, 6, dtype=torch.float64), _t(0.3, 0.3), _t(1.0, 1.0),
+                          residual_scale=_t(0.25, 1.0), **kw)
+    assert got.tolist() == [pytest.approx([0.02, 0.02, 0, 0, 0, 0], abs=1e-12),
+                            pytest.approx([0.02, 0.08, 0, 0, 0, 0], abs=1e-12)]
+
+
 def test_next_q_clips_each_joint_to_its_own_limits():
     q = _t(2.9, -2.9, 0, 0, 0, 0)[None]
     got = guidance.next_q(q, _t(1.0, -1.0, 0, 0, 0, 0)[None], torch.zeros(1, 6, dtype=torch.float64), _t(0.3),
@@ -443,7 +462,9 @@ def _kernel_inputs(n=3):
 
 @pytest.mark.parametrize("overrides", [{}, {"ik_orientation": "hold"}, {"guidance": False},
                                        {"guide": "field"}, {"guide": "residual", "guidance": False},
-                                       {"guide": "residual", "residual_scale": 0.25}])
+                                       {"guide": "residual", "residual_scale": 0.25},
+                                       {"guide": "residual", "residual_scale": 0.25, "residual_near": 0.6,
+                                        "residual_scale_near": 0.9}])
 def test_plan_is_the_ik_and_the_guided_step_of_the_config(overrides):
     from dynarm import arm
     from dynarm.task import field, kernels
@@ -465,8 +486,15 @@ def test_plan_is_the_ik_and_the_guided_step_of_the_config(overrides):
         expect = (qdot_inv * (1 - r) + a * r) * g
     elif cfg["guide"] == "field":
         expect = fv * (1 - r) + a * r * g
-    else:  # the residual: the rate applies only with guidance
-        expect = field.bound(fv + cfg["residual_scale"] * a * (r if cfg["guidance"] else 1.0) * g, 0.8)
+    else:  # the residual: the rate applies only with guidance; the share may rise near the cylinders
+        share = torch.full((len(q), 1), cfg["residual_scale"])
+        if cfg["residual_near"]:
+            from dynarm.task import geometry
+
+            d = geometry.d_obs(frames, pos, cfg)
+            assert (d < 0.6).any() and (d > 0).all()  # the inputs reach into the band and not to contact
+            share = 0.25 + 0.65 * (1 - d / 0.6).clamp(0, 1)[:, None]
+        expect = field.bound(fv + share * a * (r if cfg["guidance"] else 1.0) * g, 0.8)
     expect_q = torch.clamp(q + expect * 0.04, q_min, q_max)
     assert torch.allclose(q_next, expect_q, atol=1e-6)
     assert torch.allclose(qdot, (expect_q - q) / 0.04, atol=1e-4)

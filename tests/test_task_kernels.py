@@ -24,7 +24,8 @@ def _batch(cfg, g):
 
 @pytest.mark.parametrize("switch", [{}, {"ik_orientation": "hold"}, {"ee_only": True}, {"guidance": False},
                                     {"adaptive_reward": False}, {"done_outside_blend": True}, {"guide": "field"},
-                                    {"guide": "residual"}, {"reward.detour": 2.0}])
+                                    {"guide": "residual"}, {"reward.detour": 2.0},
+                                    {"guide": "residual", "residual_scale": 0.3, "residual_near": 0.15}])
 def test_compiled_kernels_equal_eager_batched(switch):
     cfg = load_task_config("DynArmEnv2", switch)
     g = torch.Generator().manual_seed(1)

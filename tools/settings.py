@@ -35,6 +35,8 @@ def config_value(cfg: dict, dotted: str):
 _LABELS: tuple[tuple[str, Callable[[object], str]], ...] = (
     ("task.guide", lambda v: f"{v} guide"),  # "field guide", "residual guide"
     ("task.residual_scale", lambda v: f"residual ×{v:g}"),  # "residual ×0.3": the correction up to 0.3 a_max
+    ("task.residual_near", lambda v: f"rising within {v:g} m"),  # "rising within 0.15 m": ... more near the cylinders
+    ("task.residual_scale_near", lambda v: f"×{v:g} at contact"),  # "×0.8 at contact" (default ×1)
     ("task.obstacles.train_placement", str),  # "between"
     ("task.obstacles.between_fraction", lambda v: f"in {v:.0%} of episodes"),  # "between, in 50% of episodes"
     ("task.target.train_region", lambda v: f"{v} targets"),  # "wide targets"
@@ -69,7 +71,8 @@ NOT_SETTING = (
 )
 # Named by the label instead (eval.task_config.observation mirrors task.observation).
 LABELLED = ("reading", "episodes", *(k for k, _, _ in SETTING_OPTIONS), "eval.task_config.observation",
-            "eval.task_config.guide", "eval.task_config.residual_scale", "eval.task_config.reward.detour",
+            "eval.task_config.guide", "eval.task_config.residual_scale", "eval.task_config.residual_near",
+            "eval.task_config.residual_scale_near", "eval.task_config.reward.detour",
             "eval.task_config.reward.step_cost")
 
 

@@ -47,9 +47,13 @@ def plan(frames, q, action, target, rate, R_hold, q_min, q_max, obstacle_pos, ob
     qdot_field = None
     if guide == "residual" or (guide == "field" and cfg["guidance"]):
         qdot_field = field.field_velocity(frames, target, obstacle_pos, cfg, field.FieldParams(), obstacle_vel)
+    share = cfg["residual_scale"]
+    if guide == "residual" and cfg["residual_near"] > 0:  # the clearance the policy observes at q
+        share = guidance.correction_share(geometry.d_obs(frames, obstacle_pos, cfg), scale=share,
+                                          scale_near=cfg["residual_scale_near"], near=cfg["residual_near"])
     q_next = guidance.next_q(q, action, qdot_inv, d_tar, rate, guidance=cfg["guidance"], a_max=cfg["a_max"],
                              delta=cfg["reward"]["delta"], dt=cfg["dt"], q_min=q_min, q_max=q_max,
-                             guide=guide, qdot_field=qdot_field, residual_scale=cfg["residual_scale"])
+                             guide=guide, qdot_field=qdot_field, residual_scale=share)
     return d_tar, qdot_inv, q_next, (q_next - q) / cfg["dt"]
 
 
