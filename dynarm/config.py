@@ -342,6 +342,10 @@ class Evaluation:
 # kernels are cached) and saves about 0.7 ms of a 2.3 ms step (python -m dynarm.bench env):
 # at about 47 steps an episode that is repaid within some 1,000 episodes.
 COMPILE_FROM_EPISODES = 1000
+# An evaluation has no training step between env steps, so the compile wait is repaid sooner: with the
+# kernels cached (a few seconds) within some 150 episodes. Below this it runs eagerly; the run's 500 trials
+# and the suite's sets compile as the run did.
+EVAL_COMPILE_FROM_EPISODES = 200
 
 
 @dataclass(config=SCHEMA)

@@ -32,10 +32,17 @@ from pathlib import Path
 
 import torch
 
-from dynarm import cli, rundir
+from dynarm import cli, config, rundir
 from dynarm.config import ConfigError
 from dynarm.head_to_head import head_to_head_markdown
 from dynarm.trial_stats import table3
+
+
+def compiles(c: dict, episodes: int) -> bool:
+    """Whether an evaluation of ``episodes`` episodes of run config ``c`` compiles its step math: as the run
+    trained (``compile``), and only from :data:`~dynarm.config.EVAL_COMPILE_FROM_EPISODES` episodes, where the
+    faster steps repay the wait (a few trials start in seconds, eagerly: the same math to float32 rounding)."""
+    return c["compile"] in (True, "auto") and episodes >= config.EVAL_COMPILE_FROM_EPISODES
 
 
 def evaluate_run(run_dir: Path, *, trials: int | None = None, rate: float | None = None, force: bool = False,
@@ -76,6 +83,7 @@ def _evaluate_run(run_dir: Path, *, trials: int | None, rate: float | None, forc
         rundir.set_aside(files, "replaced-eval")
 
     task = c["eval"]["task_config"]
+    c = {**c, "compile": compiles(c, trials)}
     env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task,
                    compile=c["compile"])
     env.set_rate(rate)
@@ -215,6 +223,7 @@ def evaluate_sets(run_dir: Path, c: dict, sets: list[str], *, trials: int | None
     torch.set_num_threads(c["torch_threads"])
     device = torch.device(c["device"])
     agent = rundir.load_agent(run_dir, c, obs_dim(c["task"]), device)
+    c = {**c, "compile": compiles(c, trials * len(chosen))}
     env = make_env(task["name"], num_envs=c["num_envs"], sim_backend=c["sim_backend"], task_config=task,
                    compile=c["compile"])
     env.set_rate(rate)

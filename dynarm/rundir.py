@@ -267,9 +267,9 @@ def save_agent(run_dir: Path, agent) -> None:
 
 
 def load_agent(run_dir: Path, c: dict, obs_dim: int, device: torch.device):
-    """The run's trained agent: ``final_agent.pt``, or the agent in ``latest.pt`` if training
-    did not finish, or (an exported run, ``results/runs/<run>``) the policy in ``policy.pt``
-    (an agent whose actor alone is trained: it acts, it cannot go on learning)."""
+    """The run's trained agent, built to act (``learner=False``: evaluation, watching): ``final_agent.pt``, or
+    the agent in ``latest.pt`` if training did not finish, or (an exported run, ``results/runs/<run>``) the
+    policy in ``policy.pt`` (an agent whose actor alone is trained: it acts, it cannot go on learning)."""
     from dynarm.algos import make_algo
 
     ckpt = Path(run_dir) / "checkpoints"
@@ -284,7 +284,7 @@ def load_agent(run_dir: Path, c: dict, obs_dim: int, device: torch.device):
     else:
         raise RunDirError(f"{run_dir} has no trained agent (checkpoints/final_agent.pt or latest.pt, or {POLICY_FILE})")
     agent = make_algo(c["algo"]["name"], obs_dim, 6, {k: v for k, v in c["algo"].items() if k != "name"},
-                      device=device, seed=c["seed"])
+                      device=device, seed=c["seed"], learner=False)
     with reading(path):
         agent.load_state_dict(state)
     return agent
@@ -310,7 +310,8 @@ def load_policy(path: Path, device: torch.device | str = "cpu"):
         raise RunDirError(f"{path}: not a dynarm policy (bad algo or observation)")
     with reading(path):
         agent = make_algo(algo["name"], OBS_DIMS[policy["observation"]], 6,
-                          {k: v for k, v in algo.items() if k != "name"}, device=torch.device(device), seed=0)
+                          {k: v for k, v in algo.items() if k != "name"}, device=torch.device(device), seed=0,
+                          learner=False)
         agent.actor.load_state_dict(_ensemble_layout(policy["actor"]))
     return agent
 

@@ -241,6 +241,35 @@ def test_update_metric_names(name):
     assert algo.num_updates == 2
 
 
+@pytest.mark.parametrize("name", ALGOS)
+def test_an_agent_built_to_act_loads_a_learners_state_and_acts_the_same(name):
+    algo = make_algo(name, OBS_DIM, ACT_DIM, SMALL, "cpu", 11)
+    run_steps(algo, ReplayBuffer(200, OBS_DIM, ACT_DIM), torch.Generator().manual_seed(0), 13)
+    actor = make_algo(name, OBS_DIM, ACT_DIM, SMALL, "cpu", 5, learner=False)
+    assert all(getattr(actor, k) is None for k in (*type(actor).OPTIMIZERS, *type(actor).JOINT_EXTRA))
+    actor.load_state_dict(algo.state_dict())  # the optimizers' states are left unread
+    obs = torch.randn(7, OBS_DIM, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(actor.act(obs, deterministic=True), algo.act(obs, deterministic=True))
+    assert torch.equal(actor.act(obs), algo.act(obs))  # the sampling generator's state came with it
+    with pytest.raises(ValueError, match="built only to act"):
+        actor.state_dict()
+
+
+def test_evaluating_a_run_never_imports_torch_dynamo(tmp_path):
+    # Building an optimizer imports torch._dynamo (seconds); an evaluation of a few trials, eager, needs neither.
+    import subprocess
+    import sys
+
+    code = ("import sys, torch; from pathlib import Path; from dynarm import rundir; from dynarm.task import obs_dim; "
+            "run = Path('results/runs/matrix/DynArmEnv2-varied-sac-improved-s0'); c = rundir.load_config(run); "
+            "a = rundir.load_agent(run, c, obs_dim(c['task']), torch.device('cpu')); "
+            "a.act(torch.zeros(1, obs_dim(c['task'])), deterministic=True); "
+            "print('torch._dynamo' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).parents[1],
+                         timeout=300)
+    assert out.stdout.strip() == "False", out.stderr[-2000:]
+
+
 @pytest.mark.parametrize("layer_norm", [False, True])
 @pytest.mark.parametrize("name", ALGOS)
 def test_save_load_resume_is_bit_identical(tmp_path, name, layer_norm):

@@ -561,3 +561,33 @@ def test_resume_auto_starts_continues_or_skips(tmp_path):
     assert p.returncode == 2 and "holds files and no run" in p.stderr and (odd / "notes.txt").read_text() == "mine"
     p = train(tmp_path, "episodes=3", "resume=maybe", check=False)
     assert p.returncode == 2 and "true, false or auto" in p.stderr
+
+
+def test_an_evaluation_of_few_trials_runs_eagerly_even_for_a_compiled_run(smoke, tmp_path, monkeypatch):
+    import shutil
+
+    import yaml
+
+    import dynarm.task
+    from dynarm.evaluate import compiles, evaluate_run
+
+    assert compiles({"compile": True}, 200) and not compiles({"compile": True}, 199)
+    assert compiles({"compile": "auto"}, 2500) and not compiles({"compile": False}, 2500)
+    run = tmp_path / smoke.name
+    shutil.copytree(smoke, run, ignore=shutil.ignore_patterns("mcap", "eval", "suite"))
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    (run / "config.yaml").write_text(yaml.safe_dump({**cfg, "compile": True}))
+    asked = []
+
+    class Stop(Exception):
+        pass
+
+    def make_env(*args, compile, **kwargs):
+        asked.append(compile)
+        raise Stop
+
+    monkeypatch.setattr(dynarm.task, "make_env", make_env)
+    for trials, sets in ((3, None), (500, None), (5, ["crossing"]), (40, ["crossing", "fast", "paper", "wide", "scattered"])):
+        with pytest.raises(Stop):
+            evaluate_run(run, trials=trials, sets=sets, progress=False)
+    assert asked == [False, True, False, True]

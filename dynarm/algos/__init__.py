@@ -30,6 +30,8 @@ def algo_config(name: str, hp: Mapping | None) -> SACConfig | DDPGConfig:
     return algo_hyperparameters(name, dict(hp or {}))
 
 
-def make_algo(name: str, obs_dim: int, act_dim: int, cfg: Mapping | None, device, seed: int) -> SAC | DDPG:
+def make_algo(name: str, obs_dim: int, act_dim: int, cfg: Mapping | None, device, seed: int,
+              learner: bool = True) -> SAC | DDPG:
+    """The agent; ``learner=False``: one built only to act (no optimizers, so no update and no state dict)."""
     hp = algo_config(name, cfg)
-    return ALGOS[name][0](obs_dim, act_dim, hp, device=device, seed=seed)
+    return ALGOS[name][0](obs_dim, act_dim, hp, device=device, seed=seed, learner=learner)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 
 import torch
 import torch.nn as nn
@@ -81,8 +82,9 @@ class Agent:
     OPTIMIZERS: tuple[str, ...] = ()
     JOINT_EXTRA: tuple[str, ...] = ()  # other optimizers a group steps jointly (not in the state dict's loop)
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg, device, seed: int):
+    def __init__(self, obs_dim: int, act_dim: int, cfg, device, seed: int, learner: bool = True):
         self.obs_dim, self.act_dim, self.cfg = int(obs_dim), int(act_dim), cfg
+        self.learner = learner  # False: built only to act (no optimizers; its state dict's are not read)
         self.device = torch.device(device)
         self.seed = int(seed)
         self.generator = torch.Generator(device=self.device).manual_seed(self.seed + 1)
@@ -91,6 +93,12 @@ class Agent:
         # update never waits for the device to report a number.
         self._metric_sum = torch.zeros(len(ALGO_METRICS), dtype=torch.float64, device=self.device)
         self._metric_count = [0] * len(ALGO_METRICS)
+
+    def init_optimizers(self, **make: Callable[[], torch.optim.Optimizer | None]) -> None:
+        """Each named optimizer from its thunk, or None in an agent built only to act: building an
+        optimizer imports torch._dynamo, seconds of an evaluation's start-up that acting never uses."""
+        for name, build in make.items():
+            setattr(self, name, build() if self.learner else None)
 
     def record_metrics(self, **values: torch.Tensor) -> None:
         """Add this update's value of each named metric (0-dim tensors) to the period's sums."""
@@ -135,6 +143,8 @@ class Agent:
         return self.policy(obs, deterministic).to(out_device)
 
     def state_dict(self) -> dict:
+        if not self.learner:
+            raise ValueError(f"{type(self).__name__} built only to act (learner=False) has no optimizers to save")
         return {
             "obs_dim": self.obs_dim,
             "act_dim": self.act_dim,
@@ -148,7 +158,7 @@ class Agent:
         if (int(sd["obs_dim"]), int(sd["act_dim"])) != (self.obs_dim, self.act_dim):
             raise ValueError(f"{name}.load_state_dict: checkpoint is for obs/act dims {sd['obs_dim']}/{sd['act_dim']}, "
                              f"agent has {self.obs_dim}/{self.act_dim}")
-        for k in self.NETS + self.OPTIMIZERS:
+        for k in self.NETS + (self.OPTIMIZERS if self.learner else ()):
             getattr(self, k).load_state_dict(sd[k])
         self.generator.set_state(sd["generator"].cpu())
         self.num_updates = int(sd["num_updates"])

@@ -48,14 +48,14 @@ class DDPG(Agent):
     NETS = ("actor", "q", "actor_target", "q_target")
     OPTIMIZERS = ("actor_opt", "q_opt")
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, device, seed: int):
-        super().__init__(obs_dim, act_dim, cfg, device, seed)
+    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, device, seed: int, learner: bool = True):
+        super().__init__(obs_dim, act_dim, cfg, device, seed, learner)
         self.actor, self.q = self.build(EnsembleMLP(1, (obs_dim, *cfg.hidden, act_dim)),
                                         EnsembleMLP(2 if cfg.twin_critics else 1, (obs_dim + act_dim, *cfg.hidden, 1),
                                                     layer_norm=cfg.critic_layer_norm))
         self.actor_target, self.q_target = frozen_copy(self.actor), frozen_copy(self.q)
-        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr)
-        self.q_opt = adam(self.q.parameters(), cfg.critic_lr)
+        self.init_optimizers(actor_opt=lambda: adam(self.actor.parameters(), cfg.actor_lr),
+                             q_opt=lambda: adam(self.q.parameters(), cfg.critic_lr))
 
     def policy(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
         action = torch.tanh(self.actor(obs)[0])

@@ -65,19 +65,19 @@ class SAC(Agent):
     OPTIMIZERS = ("actor_opt", "q_opt")
     JOINT_EXTRA = ("alpha_opt",)
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig, device, seed: int):
-        super().__init__(obs_dim, act_dim, cfg, device, seed)
+    def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig, device, seed: int, learner: bool = True):
+        super().__init__(obs_dim, act_dim, cfg, device, seed, learner)
         self.actor, self.q = self.build(
             EnsembleMLP(1, (obs_dim, *cfg.hidden, 2 * act_dim), head_split=(act_dim, act_dim)),  # [mean, log_std]
             EnsembleMLP(2, (obs_dim + act_dim, *cfg.hidden, 1), layer_norm=cfg.critic_layer_norm),  # Q1, Q2
         )
         self.q_target = frozen_copy(self.q)
-        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr)
-        self.q_opt = adam(self.q.parameters(), cfg.critic_lr)
         # Temperature: optimise log(alpha) so alpha stays positive.
         self.target_entropy = float(-act_dim if cfg.target_entropy is None else cfg.target_entropy)
         self.log_alpha = torch.tensor(math.log(cfg.init_alpha), device=self.device, requires_grad=cfg.autotune)
-        self.alpha_opt = adam([self.log_alpha], cfg.alpha_lr) if cfg.autotune else None
+        self.init_optimizers(actor_opt=lambda: adam(self.actor.parameters(), cfg.actor_lr),
+                             q_opt=lambda: adam(self.q.parameters(), cfg.critic_lr),
+                             alpha_opt=lambda: adam([self.log_alpha], cfg.alpha_lr) if cfg.autotune else None)
 
     @property
     def alpha(self) -> float:
