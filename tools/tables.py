@@ -90,7 +90,10 @@ METRIC_LABEL = {
 SETTING_NOTE = (
     "Setting: what the runs were trained with, and runs are pooled only within one: the reading, then each option "
     "changed from its default or from what the reading sets (where training places the cylinders and in what share "
-    "of episodes, training targets, the spread of training starts, observation, R_done unblended = the terminal "
+    "of episodes, training targets, the spread of training starts, observation, field / residual guide = the potential "
+    "field's velocity in IK's place / the field kept and the policy's action added to it as a correction, residual ×s "
+    "= that correction at most s a_max, rising within r m = its share rising to 1 (or the ×s at contact named) within "
+    "r m of the cylinders, R_done unblended = the terminal "
     "reward added after the β blend, bounded R_avoid = R_avoid zero beyond d_b, R_detour ×w and step cost w = those terms paid at weight w, critic LN = critic layer norm, "
     "no twin critics = DDPG with one critic (its default has two, with the clipped double-Q target), "
     "critic lr = the critics' Adam rate, ups = updates per env step, episodes when not the task's budget); a label "
