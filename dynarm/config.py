@@ -48,7 +48,7 @@ TASKS_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parent
 
 # The version of the run-config layout that new runs write (``config_version``); :func:`migrate`
 # brings an older one to it.
-CONFIG_VERSION = 5
+CONFIG_VERSION = 6
 
 
 def available_tasks() -> list[str]:
@@ -142,6 +142,9 @@ class Reward:
     # avoid: bounded it keeps the pressure to finish that the paper's never-zero R_avoid gives,
     # without paying for distance from the cylinders
     step_cost: NonNegative = 0.0
+    # weight of R_action, -mean(a^2) of the policy's action (not the paper's), paid after the blend;
+    # 0: not paid. Under the residual guide it is the price of a correction, the field's velocity free
+    action_cost: NonNegative = 0.0
 
 
 @dataclass(config=SCHEMA)
@@ -725,10 +728,15 @@ def _to_version_5(c: dict) -> None:
     _fill_task(c, "residual_scale_near", 1.0)
 
 
+def _to_version_6(c: dict) -> None:
+    """Version 5: no action cost paid."""
+    _fill_task(c, "reward.action_cost", 0.0)
+
+
 # MIGRATIONS[v] brings a run config of version v to v + 1, in place. A parameter added to the
 # schema that older runs lack gets a new step here (and CONFIG_VERSION goes up by one).
 MIGRATIONS: tuple[Callable[[dict], None], ...] = (_to_version_1, _to_version_2, _to_version_3, _to_version_4,
-                                                  _to_version_5)
+                                                  _to_version_5, _to_version_6)
 assert len(MIGRATIONS) == CONFIG_VERSION
 
 

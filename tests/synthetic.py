@@ -97,6 +97,7 @@ def episode(episode_id: int, spec: EpisodeSpec, dt: float = 0.05, wall_time: flo
                 "R_energy": 0.0,
                 "R_detour": 0.0,
                 "R_step": -1.0,
+                "R_action": 0.0,
                 "R_t": r,
                 "reward": r,
                 "beta": spec.beta,

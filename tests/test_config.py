@@ -172,8 +172,8 @@ TASK_ERRORS = [
     ({"eval.speed": [0.2, 0.1]}, "task parameter eval.speed=[0.2, 0.1] must be [lo, hi] with 0 <= lo <= hi"),
     ({"dt": 0.033}, "task parameter dt=0.033 must be a whole number of physics steps at sim_freq=100"),
     ({"reward": 5}, "task parameter 'reward' is a group; set its fields, e.g. reward.delta"),
-    ({"reward.nope": 1}, "unknown task parameter 'reward.nope' (no 'nope' in reward; known: avoid, collision_penalty, "
-                         "d_b, delta, detour, eta, k_o, rho, step_cost, success_bonus)"),
+    ({"reward.nope": 1}, "unknown task parameter 'reward.nope' (no 'nope' in reward; known: action_cost, avoid, "
+                         "collision_penalty, d_b, delta, detour, eta, k_o, rho, step_cost, success_bonus)"),
     ({"name": "DynArmEnv1"}, "task name 'DynArmEnv1' does not match config 'DynArmEnv2'"),
 ]
 

@@ -61,10 +61,11 @@ def _expected(info: dict, d_tar_prev: float, tip_prev: np.ndarray, cfg: dict) ->
         reward = beta * (r_target + r_avoid) + (1 - beta) * r_energy + r_done
     else:
         reward = beta * (r_target + r_avoid + r_done) + (1 - beta) * r_energy
-    reward += rw["detour"] * r_detour - rw["step_cost"]  # R_step is -1 a step
+    r_action = -float(np.mean(info["action"][0].double().numpy() ** 2))  # the policy's action, as it chose it
+    reward += rw["detour"] * r_detour - rw["step_cost"] + rw["action_cost"] * r_action  # R_step is -1 a step
     return {"d_tar": d_tar, "d_obs": d_obs, "R_target": r_target, "R_avoid": r_avoid, "R_done": r_done,
-            "R_energy": r_energy, "R_detour": r_detour, "R_step": -1.0, "R_t": r_target + r_avoid + r_done, "beta": beta,
-            "reward": reward}
+            "R_energy": r_energy, "R_detour": r_detour, "R_step": -1.0, "R_action": r_action,
+            "R_t": r_target + r_avoid + r_done, "beta": beta, "reward": reward}
 
 
 READINGS = {
@@ -74,6 +75,7 @@ READINGS = {
     "bounded R_avoid": {"reward.avoid": "bounded"},
     "detour paid": {"reward.detour": 4.0},
     "step cost, bounded": {"reward.step_cost": 0.3, "reward.avoid": "bounded"},
+    "action cost": {"reward.action_cost": 2.0},
 }
 
 
@@ -94,7 +96,7 @@ def test_reward_terms_recomputed_from_the_state(reading):
                 a = ik(env) if k % 2 == 0 else 2 * torch.rand(6, generator=g) - 1
                 _, reward, term, trunc, info = env.step(a)
                 want = _expected(info, d_prev, tip_prev, cfg)
-                for key in ("d_tar", "R_target", "R_done", "R_energy", "R_detour", "R_step"):
+                for key in ("d_tar", "R_target", "R_done", "R_energy", "R_detour", "R_step", "R_action"):
                     assert float(info[key][0]) == pytest.approx(want[key], abs=2e-5), key
                 # d_obs and what depends on it: the sampled distance is within 1e-4 m of the exact one
                 for key, tol in (("d_obs", 2e-4), ("R_avoid", 4e-4), ("beta", 2e-3), ("R_t", 5e-4), ("reward", 5e-3)):

@@ -105,7 +105,7 @@ def test_paper_table_declares_each_terms_share_and_weight():
     (False, True, [0.5, 31.75]),
 ])
 def test_with_totals_hand_values(adaptive, outside, expect):
-    cfg = {"adaptive_reward": adaptive, "done_outside_blend": outside, "reward": {"detour": 0.0, "step_cost": 0.0}}
+    cfg = {"adaptive_reward": adaptive, "done_outside_blend": outside, "reward": {"detour": 0.0, "step_cost": 0.0, "action_cost": 0.0}}
     out = rewards.with_totals(_values(), rewards.reward_table(cfg))
     assert out["R_t"].tolist() == [0.5, 31.75]
     assert out["reward"].tolist() == pytest.approx(expect, rel=1e-12)
@@ -113,7 +113,7 @@ def test_with_totals_hand_values(adaptive, outside, expect):
 
 def test_reward_table_shares():
     blends = {(a, o): [(t.name, t.blend) for t in rewards.reward_table({"adaptive_reward": a, "done_outside_blend": o,
-                                                                        "reward": {"detour": 0.0, "step_cost": 0.0}})]
+                                                                        "reward": {"detour": 0.0, "step_cost": 0.0, "action_cost": 0.0}})]
               for a in (True, False) for o in (True, False)}
     assert blends[True, False] == [("R_target", "beta"), ("R_avoid", "beta"), ("R_done", "beta"), ("R_energy", "energy")]
     assert blends[True, True] == [("R_target", "beta"), ("R_avoid", "beta"), ("R_done", "outside"),
@@ -125,13 +125,14 @@ def test_reward_table_shares():
 def test_terms_hand_values():
     state = {"d_tar": _t(0.2), "d_obs": _t(0.05), "success": torch.tensor([False]),
              "collision": torch.tensor([True]), "qdot": _t(1.0, 0, 0, 0, 0, 0)[None],
-             "ee_prev": _t(0.0, 0.0, 0.0)[None], "ee_pos": _t(0.06, 0.08, 0.0)[None]}
+             "ee_prev": _t(0.0, 0.0, 0.0)[None], "ee_pos": _t(0.06, 0.08, 0.0)[None],
+             "action": _t(1.0, -0.5, 0, 0, 0, 0.5)[None]}
     rw = {"delta": 0.1, "rho": 2.0, "d_b": 0.1, "avoid": "paper", "success_bonus": 30.0, "collision_penalty": -15.0,
           "k_o": 20.0}
     t = rewards.terms(state, _t(0.25), rw)
     assert {k: round(float(v[0]), 9) for k, v in t.items()} == {
         "R_target": 0.05, "R_avoid": round(-1 / 1.05**2, 9), "R_done": -15.0, "R_energy": round(-math.tanh(1.0), 9),
-        "R_detour": round(-(0.1 - 0.05), 9), "R_step": -1.0, "beta": round(1 / (1 + math.exp(2.0)), 9)}
+        "R_detour": round(-(0.1 - 0.05), 9), "R_step": -1.0, "R_action": -0.25, "beta": round(1 / (1 + math.exp(2.0)), 9)}
     bounded = rewards.terms(state, _t(0.25), dict(rw, avoid="bounded"))["R_avoid"]
     floor = 1 / 1.1**2
     assert float(bounded[0]) == pytest.approx(-(1 / 1.05**2 - floor) / (1 - floor), rel=1e-12)
@@ -514,7 +515,9 @@ def test_measure_and_reward_of_the_kernels():
     assert torch.allclose(d_obs, geometry.d_obs(frames, pos, cfg))
     success, collision = torch.tensor([True, False, False]), torch.tensor([False, True, False])
     qdot = torch.full((3, 6), 0.5)
-    out = k.reward(d_tar + 0.01, d_tar, d_obs, success, collision, qdot, ee - torch.tensor([0.0, 0.03, 0.04]), ee)
+    action = torch.tensor([[1.0, 0, 0, 0, 0, 0], [0.5] * 6, [0.0] * 6])
+    out = k.reward(d_tar + 0.01, d_tar, d_obs, success, collision, qdot, ee - torch.tensor([0.0, 0.03, 0.04]), ee, action)
+    assert torch.allclose(out["R_action"], torch.tensor([-1 / 6, -0.25, 0.0]))  # -mean(a^2), the action passed
     assert torch.allclose(out["R_detour"], -(0.05 - 0.01) * torch.ones(3), atol=1e-6)  # path 0.05, progress 0.01
     b = (torch.tanh(5.0 * (d_obs - 0.2)) + 1) / 2
     r_t = 0.01 * torch.where(d_tar > 0.1, 1.0, 0.1 / d_tar) - 1 / (1 + d_obs) ** 2 + torch.tensor([30.0, -15.0, 0.0])
@@ -563,7 +566,7 @@ def test_compiled_kernels_fall_back_to_eager_once_with_a_warning():
     k = kernels.StepKernels(cfg, rewards.reward_table(cfg), compile=True)
     assert k.compiled is True and isinstance(k.reward, kernels._Compiled)
     values = (_t(0.3), _t(0.2), _t(0.1), torch.tensor([False]), torch.tensor([False]), torch.zeros(1, 6), torch.zeros(1, 3),
-              torch.zeros(1, 3))
+              torch.zeros(1, 3), torch.zeros(1, 6))
     expect = k.reward.eager(*values)
 
     def broken(*args, **kwargs):

@@ -149,7 +149,7 @@ def test_bounded_r_avoid_is_the_paper_curve_rescaled_to_zero_at_d_b():
     cfg = apply_overrides(CFG, {"reward": {"avoid": "bounded"}})
     state = {"d_tar": torch.tensor([0.5]), "d_obs": torch.tensor([0.25]), "success": torch.tensor([False]),
              "collision": torch.tensor([False]), "qdot": torch.zeros(1, 6), "ee_prev": torch.zeros(1, 3),
-             "ee_pos": torch.zeros(1, 3)}
+             "ee_pos": torch.zeros(1, 3), "action": torch.zeros(1, 6)}
     assert float(rewards.terms(state, torch.tensor([0.5]), cfg["reward"])["R_avoid"][0]) == 0.0
 
 

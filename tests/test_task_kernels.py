@@ -44,9 +44,9 @@ def test_compiled_kernels_equal_eager_batched(switch):
     success, collision = d_tar < 0.3, d_obs < 0.02
     ee = m_eager[1]
     rargs = (d_tar + 0.01, d_tar, d_obs, success, collision, 2 * torch.rand(N, 6, generator=g) - 1,
-             ee + 0.01 * torch.randn(N, 3, generator=g), ee)
+             ee + 0.01 * torch.randn(N, 3, generator=g), ee, 2 * torch.rand(N, 6, generator=g) - 1)
     r_eager, r_fused = eager.reward(*rargs), fused.reward(*rargs)
-    assert r_eager.keys() == r_fused.keys() == {"R_target", "R_avoid", "R_done", "R_energy", "R_detour", "R_step", "beta", "R_t",
+    assert r_eager.keys() == r_fused.keys() == {"R_target", "R_avoid", "R_done", "R_energy", "R_detour", "R_step", "R_action", "beta", "R_t",
                                                 "reward"}
     for k in r_eager:
         torch.testing.assert_close(r_fused[k], r_eager[k], atol=2e-6, rtol=1e-5)

@@ -176,7 +176,7 @@ def test_terms_batched_equal_the_single_term_functions():
     state = {"d_tar": 0.5 * torch.rand(N, generator=g), "d_obs": 0.3 * torch.rand(N, generator=g),
              "success": torch.rand(N, generator=g) < 0.2, "collision": torch.rand(N, generator=g) < 0.2,
              "qdot": 2 * torch.rand(N, 6, generator=g) - 1, "ee_prev": torch.rand(N, 3, generator=g),
-             "ee_pos": torch.rand(N, 3, generator=g)}
+             "ee_pos": torch.rand(N, 3, generator=g), "action": 2 * torch.rand(N, 6, generator=g) - 1}
     d_prev = 0.5 * torch.rand(N, generator=g)
     rw = CFG["reward"]
     t = rewards.terms(state, d_prev, rw)
@@ -187,6 +187,7 @@ def test_terms_batched_equal_the_single_term_functions():
     assert torch.equal(t["beta"], rewards.beta(state["d_obs"], rw["k_o"], rw["d_b"]))
     assert torch.equal(t["R_energy"], rewards.r_energy(state["qdot"]))
     assert torch.equal(t["R_detour"], rewards.r_detour(state["ee_prev"], state["ee_pos"], d_prev, state["d_tar"]))
+    assert torch.equal(t["R_action"], rewards.r_action(state["action"]))
 
 
 def test_the_detour_term_by_hand():
@@ -214,12 +215,24 @@ def test_the_step_term_is_minus_one_a_step_and_paid_only_at_its_weight():
         assert rewards.with_totals(values, paid)["reward"].tolist() == pytest.approx([-w] * 3)
 
 
+def test_the_action_term_is_minus_the_mean_square_action_and_paid_only_at_its_weight():
+    action = torch.tensor([[1.0, -1.0, 0.0, 0.0, 0.0, 0.0], [0.5, 0.5, 0.5, 0.5, 0.5, 0.5]])
+    assert rewards.r_action(action).tolist() == pytest.approx([-2 / 6, -0.25])
+    assert "R_action" not in [t.name for t in rewards.reward_table(CFG)]  # the paper's reward has no action cost
+    for w in (0.5, 2.0):
+        paid = rewards.reward_table(dict(CFG, reward=dict(CFG["reward"], action_cost=w, step_cost=0.3)))
+        assert [(t.name, t.weight, t.blend) for t in paid[-2:]] == [("R_step", 0.3, "outside"), ("R_action", w, "outside")]
+        values = {**{t.name: torch.zeros(2) for t in rewards.TERMS}, "R_action": rewards.r_action(action),
+                  "beta": torch.ones(2)}
+        assert rewards.with_totals(values, paid)["reward"].tolist() == pytest.approx([-w * 2 / 6, -w * 0.25])
+
+
 def test_the_declared_parameters_reach_each_term():
     g = torch.Generator().manual_seed(3)
     state = {"d_tar": 0.5 * torch.rand(N, generator=g), "d_obs": 0.1 * torch.rand(N, generator=g),
              "success": torch.rand(N, generator=g) < 0.5, "collision": torch.rand(N, generator=g) < 0.3,
              "qdot": torch.rand(N, 6, generator=g), "ee_prev": torch.rand(N, 3, generator=g),
-             "ee_pos": torch.rand(N, 3, generator=g)}
+             "ee_pos": torch.rand(N, 3, generator=g), "action": torch.rand(N, 6, generator=g)}
     d_prev = 0.5 * torch.rand(N, generator=g)
     rw = dict(CFG["reward"], avoid="bounded", delta=0.07, rho=3.0, d_b=0.06, success_bonus=7.0, collision_penalty=-2.0)
     t = rewards.terms(state, d_prev, rw)

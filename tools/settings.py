@@ -46,6 +46,7 @@ _LABELS: tuple[tuple[str, Callable[[object], str]], ...] = (
     ("task.reward.avoid", lambda v: f"{v} R_avoid"),  # "bounded R_avoid": 0 beyond d_b
     ("task.reward.detour", lambda v: f"R_detour ×{v:g}"),  # "R_detour ×5": the path term paid at weight 5
     ("task.reward.step_cost", lambda v: f"step cost {v:g}"),  # "step cost 0.3": R_step paid at weight 0.3
+    ("task.reward.action_cost", lambda v: f"action cost {v:g}"),  # "action cost 1": R_action paid at weight 1
     ("algo.critic_layer_norm", lambda v: "critic LN"),
     # DDPG's clipped double Q, its default (SAC has no such key: never named)
     ("algo.twin_critics", lambda v: "twin critics" if v else "no twin critics"),
@@ -73,7 +74,7 @@ NOT_SETTING = (
 LABELLED = ("reading", "episodes", *(k for k, _, _ in SETTING_OPTIONS), "eval.task_config.observation",
             "eval.task_config.guide", "eval.task_config.residual_scale", "eval.task_config.residual_near",
             "eval.task_config.residual_scale_near", "eval.task_config.reward.detour",
-            "eval.task_config.reward.step_cost")
+            "eval.task_config.reward.step_cost", "eval.task_config.reward.action_cost")
 
 
 def _filled(c: dict) -> dict:

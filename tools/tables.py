@@ -94,7 +94,7 @@ SETTING_NOTE = (
     "field's velocity in IK's place / the field kept and the policy's action added to it as a correction, residual ×s "
     "= that correction at most s a_max, rising within r m = its share rising to 1 (or the ×s at contact named) within "
     "r m of the cylinders, R_done unblended = the terminal "
-    "reward added after the β blend, bounded R_avoid = R_avoid zero beyond d_b, R_detour ×w and step cost w = those terms paid at weight w, critic LN = critic layer norm, "
+    "reward added after the β blend, bounded R_avoid = R_avoid zero beyond d_b, R_detour ×w, step cost w and action cost w = those terms paid at weight w, critic LN = critic layer norm, "
     "no twin critics = DDPG with one critic (its default has two, with the clipped double-Q target), "
     "critic lr = the critics' Adam rate, ups = updates per env step, episodes when not the task's budget); a label "
     "shared by runs trained otherwise in another way ends in #<hash of that training config>."

@@ -338,7 +338,8 @@ class DynArmEnv(BaseEnv):
             terms = rewards.with_totals(terms, self.reward_table)
         else:
             terms = self.kernels.reward(self._executed["d_tar"], info["d_tar"], info["d_obs"], info["success"],
-                                        info["collision"], info["qdot"], self._executed["ee"], info["ee_pos"])
+                                        info["collision"], info["qdot"], self._executed["ee"], info["ee_pos"],
+                                        info["action"])
         info.update(terms)
         return info[rewards.REWARD]
 

@@ -64,10 +64,10 @@ def measure(q, target, obstacle_pos, *, cfg: dict):
     return frames, ee, (ee - target).norm(dim=-1), geometry.d_obs(frames, obstacle_pos, cfg)
 
 
-def reward(d_tar_before, d_tar, d_obs, success, collision, qdot, ee_before, ee, *, cfg: dict, table: tuple):
+def reward(d_tar_before, d_tar, d_obs, success, collision, qdot, ee_before, ee, action, *, cfg: dict, table: tuple):
     """Every reward term, ``beta`` and the totals (:func:`~dynarm.task.rewards.with_totals`) of one step (a dict)."""
     state = {"d_tar": d_tar, "d_obs": d_obs, "success": success, "collision": collision, "qdot": qdot,
-             "ee_prev": ee_before, "ee_pos": ee}
+             "ee_prev": ee_before, "ee_pos": ee, "action": action}
     return rewards.with_totals(rewards.terms(state, d_tar_before, cfg["reward"]), table)
 
 

@@ -62,6 +62,14 @@ def r_step(d_tar: torch.Tensor) -> torch.Tensor:
     return -torch.ones_like(d_tar)
 
 
+def r_action(action: torch.Tensor) -> torch.Tensor:
+    """Minus the mean square of the policy's action a in [-1, 1] over the joints: 0 for no action, -1 at
+    full action. Under the residual guide the action is the correction to the field, so this is what
+    a correction costs; the field's own velocity is free. Not the paper's: an option
+    (``reward.action_cost``, its weight) against corrections the task does not need."""
+    return -(action**2).mean(dim=-1)
+
+
 def beta(d_obs: torch.Tensor, k_o: float, d_b: float) -> torch.Tensor:
     """Blend weight: ~1 far from obstacles (task reward), ~0 near them (energy reward)."""
     return (torch.tanh(k_o * (d_obs - d_b)) + 1.0) / 2.0
@@ -124,10 +132,13 @@ R_DETOUR = RewardTerm("R_detour", 0.0, "outside", r_detour, ("ee_prev", "ee_pos"
                       description="detour term, -(tip path - progress to the target) this step (m); paid with weight reward.detour")
 R_STEP = RewardTerm("R_step", 0.0, "outside", r_step, ("d_tar",),
                     description="time term, -1 each step; paid with weight reward.step_cost")
+R_ACTION = RewardTerm("R_action", 0.0, "outside", r_action, ("action",),
+                      description="action term, -mean over the joints of a^2 (the residual guide's correction); "
+                                  "paid with weight reward.action_cost")
 # The paper's reward (eq. 14): beta * R_t + (1 - beta) * R_energy, R_t the sum of the beta terms.
 PAPER_TABLE: tuple[RewardTerm, ...] = (R_TARGET, R_AVOID, R_DONE, R_ENERGY)
 # Every variant computes and records every term; reward_table says which it pays, and how.
-TERMS: tuple[RewardTerm, ...] = (*PAPER_TABLE, R_DETOUR, R_STEP)
+TERMS: tuple[RewardTerm, ...] = (*PAPER_TABLE, R_DETOUR, R_STEP, R_ACTION)
 TERM_NAMES = tuple(t.name for t in TERMS)
 # The totals each step records beside the terms: the paper's task reward R_t and what the learner gets.
 TASK_TERMS = tuple(t for t in PAPER_TABLE if t.blend == "beta")
@@ -143,7 +154,7 @@ RECORDED: dict[str, str] = {  # name -> description of every reward value a step
 def terms(state: dict[str, torch.Tensor], d_tar_prev: torch.Tensor, rw: dict) -> dict[str, torch.Tensor]:
     """Every term of :data:`TERMS` and ``beta`` of one step from the env's state after it
     (``d_tar``, ``d_obs``, ``success``, ``collision``, the executed ``qdot``, the tip ``ee_pos``
-    and the tip before it ``ee_prev``) and ``d_tar`` before it."""
+    and the tip before it ``ee_prev``, the policy's ``action``) and ``d_tar`` before it."""
     state = {**state, "d_tar_prev": d_tar_prev}
     out = {t.name: t.func(*(state[k] for k in t.inputs), **t.params(rw)) for t in TERMS}
     out["beta"] = beta(state["d_obs"], rw["k_o"], rw["d_b"])
@@ -155,8 +166,8 @@ def reward_table(cfg: dict) -> tuple[RewardTerm, ...]:
 
     Adaptive reward: :data:`PAPER_TABLE`; ``done_outside_blend`` moves R_done after the
     blend. Traditional: ``R_t`` alone (the beta terms, added outside any blend). Either way a
-    ``reward.detour`` or ``reward.step_cost`` weight above 0 adds R_detour or R_step after the
-    blend, at that weight.
+    ``reward.detour``, ``reward.step_cost`` or ``reward.action_cost`` weight above 0 adds R_detour,
+    R_step or R_action after the blend, at that weight.
     """
     if not cfg["adaptive_reward"]:
         table = tuple(replace(t, blend="outside") for t in TASK_TERMS)
@@ -164,7 +175,8 @@ def reward_table(cfg: dict) -> tuple[RewardTerm, ...]:
         table = tuple(replace(t, blend="outside") if t is R_DONE else t for t in PAPER_TABLE)
     else:
         table = PAPER_TABLE
-    for term, weight in ((R_DETOUR, cfg["reward"]["detour"]), (R_STEP, cfg["reward"]["step_cost"])):
+    rw = cfg["reward"]
+    for term, weight in ((R_DETOUR, rw["detour"]), (R_STEP, rw["step_cost"]), (R_ACTION, rw["action_cost"])):
         if weight > 0:
             table += (replace(term, weight=weight),)
     return table
