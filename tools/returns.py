@@ -29,8 +29,10 @@ def episode_return(cfg: dict, *, d_tar0: float, steps: int, d_obs: float, speed:
                    qdot: float) -> float:
     """Return of an episode of ``steps`` steps at clearance ``d_obs`` (m) whose tip approaches
     the target by ``speed`` m per step from ``d_tar0``, every joint turning at ``qdot`` rad/s
-    (for R_energy); ``end``: "collision", "timeout" or "success" (at the last step)."""
+    (for R_energy) under the action that turns it so with no guide, ``qdot / a_max`` (for R_action);
+    ``end``: "collision", "timeout" or "success" (at the last step)."""
     rw, table = cfg["reward"], rewards.reward_table(cfg)
+    action = max(-1.0, min(1.0, qdot / cfg["a_max"]))
     total, d_tar = 0.0, d_tar0
     for k in range(steps):
         last = k == steps - 1
@@ -38,7 +40,7 @@ def episode_return(cfg: dict, *, d_tar0: float, steps: int, d_obs: float, speed:
         state = {
             "d_tar": torch.tensor([d_next]), "d_obs": torch.tensor([0.0 if (last and end == "collision") else d_obs]),
             "success": torch.tensor([last and end == "success"]), "collision": torch.tensor([last and end == "collision"]),
-            "qdot": torch.full((1, 6), qdot),
+            "qdot": torch.full((1, 6), qdot), "action": torch.full((1, 6), action),
             # the tip on the straight line to the target (at the origin): no detour
             "ee_prev": torch.tensor([[d_tar, 0.0, 0.0]]), "ee_pos": torch.tensor([[d_next, 0.0, 0.0]]),
         }
