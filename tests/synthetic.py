@@ -11,6 +11,7 @@ Episodes are built so that every statistic has a value a test can compute by han
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -215,3 +216,12 @@ def write_run(
             for spec in eval_specs:
                 rec.write_episode(*episode(spec.scenario, spec, dt))
     return run
+
+
+def finish_eval(run: Path, trials: int) -> Path:
+    """The ``eval/results.json`` that ``dynarm.evaluate`` writes after its last trial, here only the fields
+    naming the run: export refuses a run whose eval MCAP has no results beside it (an evaluation cut short)."""
+    (run / "eval").mkdir(exist_ok=True)
+    path = run / "eval" / "results.json"
+    path.write_text(json.dumps({"run": run.name, "trials": trials}))
+    return path

@@ -64,6 +64,7 @@ def _dataset(root: Path, variant: str, seed: int) -> Path:
             rec.write_episode(*synthetic.episode(s, spec, DT))
     (run / "checkpoints").mkdir()
     torch.save({"actor": {"w": torch.arange(4.0)}}, run / "checkpoints" / "final_agent.pt")  # a trained agent
+    synthetic.finish_eval(run, trials=len(_eval_specs(seed)))
     return run
 
 
@@ -255,3 +256,17 @@ def test_export_takes_the_commit_a_run_recorded_and_skips_what_is_done(runs, tmp
     assert export.main([str(run), str(unfinished), "--out", str(out), "--skip-existing"]) == 0
     said = capsys.readouterr().out
     assert "exported already" in said and "not finished" in said
+
+
+def test_export_refuses_a_run_whose_evaluation_was_cut_short(runs, tmp_path, capsys):
+    """Eval MCAP without eval/results.json: the trials recorded before an interrupt are no result to ship."""
+    data, _ = runs
+    run = tmp_path / "data" / "DynArmEnv2-sac-improved-s0"
+    shutil.copytree(data / run.name, run)
+    (run / "eval" / "results.json").unlink()
+    files = lambda: {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}  # noqa: E731
+    before, out = files(), tmp_path / "group"
+    assert export.main([str(run), "--out", str(out), "--commit", "abc1234"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "did not finish" in lines[0] and f"python -m dynarm.evaluate {run} --force" in lines[0]
+    assert files() == before and not out.exists()

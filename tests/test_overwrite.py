@@ -15,7 +15,7 @@ import torch
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from synthetic import EpisodeSpec, write_run
+from synthetic import EpisodeSpec, finish_eval, write_run
 
 from dynarm import evaluate
 from dynarm.tools import analyze, export
@@ -122,6 +122,7 @@ def dataset(tmp_path) -> Path:
     run = write_run(tmp_path / "datasets", train_episodes=12, eval_specs=specs)
     (run / "checkpoints").mkdir()
     torch.save({"actor": {"w": torch.arange(4.0)}}, run / "checkpoints" / "final_agent.pt")
+    finish_eval(run, trials=len(specs))
     return run
 
 

@@ -5,7 +5,8 @@ evaluation, the training curve and the policy; the MCAP stays where it is.
 
 Writes ``<out>/<run>/``:
 
-* ``config.yaml``; ``eval/results.{json,md}`` (when evaluated); ``commit.txt``, the commit
+* ``config.yaml``; ``eval/results.{json,md}`` (when evaluated; a run whose evaluation was cut short,
+  its eval MCAP without ``eval/results.json``, is refused); ``commit.txt``, the commit
   the run ran on; ``policy.pt`` (the actor's weights only, a few hundred KB, loadable with
   ``torch.load(weights_only=True)``);
 * ``train_episodes.csv`` and ``train_metrics.csv``: one row per training episode / metrics
@@ -75,6 +76,10 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     agent_path = run / "checkpoints" / "final_agent.pt"
     if not agent_path.is_file():
         raise rundir.RunDirError(f"{run} has not finished training (no checkpoints/final_agent.pt)")
+    recorded = sorted((run / "mcap").glob("eval-*.mcap"))
+    if recorded and not (run / "eval" / "results.json").is_file():  # evaluate stopped before writing its results
+        raise rundir.RunDirError(f"{run}: its evaluation did not finish ({recorded[-1].name}, no eval/results.json); "
+                                 f"python -m dynarm.evaluate {run} --force evaluates it again")
     dest = Path(out) / run.name
     if dest.exists() and not force:
         raise rundir.RunDirError(f"{dest} exists; --force sets it aside and exports again")
