@@ -88,9 +88,9 @@ def report(c: dict, stats: dict, results: dict | None, out=sys.stdout) -> None:
                 f"(this run: {results['success_pct']:.1f} %).")
     say()
     say("next:")
-    budget = c["task"]["train_episodes"]
-    say(f"  python -m dynarm.train task={c['task']['name']} seed={c['seed']}          "
-        f"# the full run, {budget:,} episodes")
+    if short_of_budget(c):  # a run at the budget is the full run already
+        say(f"  python -m dynarm.train task={c['task']['name']} seed={c['seed']}          "
+            f"# the full run, {c['task']['train_episodes']:,} episodes")
     say(f"  python -m dynarm.evaluate {run} --suite   # the evaluation suite (docs/suite.md)")
     if c["record"]:
         say(f"  python -m dynarm.tools.replay {run}        # a Rerun recording of an evaluation episode")

@@ -30,7 +30,8 @@ def test_a_short_run_is_told_so_and_shown_the_shipped_policy_on_its_scenes():
     assert m, text
     committed = pl.read_csv(SHIPPED / "eval_trials.csv").sort("episode").head(3)
     assert float(m.group(1)) == round(100 * committed["success"].mean(), 1)
-    for line in ("/tmp/some-run/", "python -m dynarm.evaluate /tmp/some-run --suite", "resume=true"):
+    for line in ("/tmp/some-run/", "python -m dynarm.evaluate /tmp/some-run --suite", "resume=true",
+                 "# the full run, 10,000 episodes"):
         assert line in text
 
 
@@ -46,7 +47,9 @@ def test_a_full_run_is_not_told_it_is_short():
     out = io.StringIO()
     next_steps.report(_config(episodes=10000), dict(episodes=10000, env_steps=1, updates=1),
                       dict(trials=500, success_pct=90.0), out=out)
-    assert "too few" not in out.getvalue() and "shipped" not in out.getvalue()
+    text = out.getvalue()
+    assert "too few" not in text and "shipped" not in text and "the full run" not in text
+    assert "python -m dynarm.evaluate" in text  # the next steps are still there
 
 
 def test_no_shipped_policy_for_an_observation_the_matrix_lacks_a_seed_zero_of():
