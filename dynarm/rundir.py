@@ -367,6 +367,20 @@ def write_commit(run_dir: Path) -> None:
     _atomic(Path(run_dir) / "commit.txt", lambda p: p.write_text(source_commit() + "\n"))
 
 
+def record_resume(run_dir: Path, episode: int) -> str | None:
+    """Append ``episode <e>: <commit>`` to ``<run>/resumed.txt``: the commit each resume runs on, beside
+    ``commit.txt``'s commit it started on. Returns a note when the two differ (new code goes on with the run)."""
+    run_dir = Path(run_dir)
+    now = source_commit()
+    start = run_dir / "commit.txt"
+    started = start.read_text().strip() if start.is_file() else "unknown"
+    with open(run_dir / "resumed.txt", "a") as f:
+        f.write(f"episode {episode}: {now}\n")
+    if now == started:
+        return None
+    return f"note: {run_dir.name} started on {started} and goes on from episode {episode} on {now} (resumed.txt)"
+
+
 def problems(run_dir: Path) -> list[str]:
     """What is broken in the files a run directory holds (a missing file is not a problem here:
     each entry point asks for the files it needs). Cheap: checkpoints are not unpickled."""

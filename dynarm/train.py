@@ -304,6 +304,8 @@ def _train(cs: list[dict], states: list[dict | None], progress: list[dict]) -> l
                 # Files written after the checkpoint hold episodes that will be run again: keep them aside.
                 rundir.set_aside([p for p in sorted(mcap_dir.glob("train-*.mcap"))
                                   if int(p.stem.split("-")[1]) >= run.file_index], "after-checkpoint")
+                if note := rundir.record_resume(run_dir, run.episodes_done):  # the code may have changed since
+                    print(note, file=sys.stderr)
             run.recorder = (RunRecorder(mcap_dir, "train", c, start_index=run.file_index) if c["record"]
                             else NullRecorder(run.file_index))
         group = AgentGroup([r.agent for r in runs])  # after loading: it shares the agents' optimizer state

@@ -249,8 +249,10 @@ def test_export_takes_the_commit_a_run_recorded_and_skips_what_is_done(runs, tmp
     (run / "commit.txt").write_text("0123abc-dirty\n")
     assert export.main([str(run), "--out", str(out)]) == 2  # started on uncommitted changes: asks too
     (run / "commit.txt").write_text("0123abcdef\n")
+    (run / "resumed.txt").write_text("episode 4000: 4567abcdef\n")  # resumed on another commit: shipped too
     assert export.main([str(run), "--out", str(out)]) == 0
     assert (out / run.name / "commit.txt").read_text() == "0123abcdef\n"
+    assert (out / run.name / "resumed.txt").read_text() == "episode 4000: 4567abcdef\n"
     unfinished = tmp_path / "data" / "DynArmEnv2-sac-improved-s9"
     unfinished.mkdir()
     assert export.main([str(run), str(unfinished), "--out", str(out), "--skip-existing"]) == 0

@@ -6,6 +6,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -218,7 +219,11 @@ def test_kill_then_resume_reproduces_the_uninterrupted_run(tmp_path):
             pass
     assert any(type(r).__name__ == "Metadata" for r in records)
 
-    train(cut_out, *args, "resume=true")
+    started = (cut / "commit.txt").read_text().strip()
+    (cut / "commit.txt").write_text("0123abc\n")  # as if it had started on another commit
+    p = train(cut_out, *args, "resume=true")
+    assert "started on 0123abc and goes on from episode " in p.stderr  # the code it goes on with is said ...
+    assert re.fullmatch(rf"episode \d+: {re.escape(started)}\n", (cut / "resumed.txt").read_text())  # ... and kept
     assert any((cut / "mcap").glob("set-aside-after-checkpoint-*"))  # episodes past the checkpoint kept aside
     assert _strip_wall(train_steps(cut)) == _strip_wall(train_steps(ref))
     eps = lambda run: _strip_wall(sum((read_mcap(p).get("/train/episode", [])  # noqa: E731

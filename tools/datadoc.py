@@ -43,6 +43,7 @@ holds:
 | `mcap/eval-NNNNN.mcap` | the evaluation trials (deterministic policy, seeded scenarios of `eval.task`) |
 | `mcap/*.{{steps,episodes,metrics}}.parquet` | decoding cache written by `dynarm.tools.load` (safe to delete) |
 | `eval/results.json`, `eval/results.md` | the evaluator's summary (Table 3 columns) |
+| `commit.txt`, `resumed.txt` | the commit the run started on; one line `episode <e>: <commit>` per resume (`resume=true`/`auto`) |
 | `checkpoints/` | agent checkpoints |
 | `replay/*.rrd` | Rerun recordings written by `python -m dynarm.tools.replay` |
 

@@ -7,7 +7,7 @@ Writes ``<out>/<run>/``:
 
 * ``config.yaml``; ``eval/results.{json,md}`` (when evaluated; a run whose evaluation was cut short,
   its eval MCAP without ``eval/results.json``, is refused); ``commit.txt``, the commit
-  the run ran on; ``policy.pt`` (the actor's weights only, a few hundred KB, loadable with
+  the run ran on (and ``resumed.txt``, the commit of each resume, when it was resumed); ``policy.pt`` (the actor's weights only, a few hundred KB, loadable with
   ``torch.load(weights_only=True)``);
 * ``train_episodes.csv`` and ``train_metrics.csv``: one row per training episode / metrics
   record, from the run's MCAP (floats to 5 decimals);
@@ -107,6 +107,8 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     torch.save({"algo": c.get("algo"), "observation": task.get("observation", task.get("obs_mode")), "actor": actor},
                tmp / "policy.pt")
     (tmp / "commit.txt").write_text(commit.strip() + "\n")
+    if (run / "resumed.txt").is_file():  # the commits its resumes ran on, beside the one it started on
+        shutil.copy2(run / "resumed.txt", tmp / "resumed.txt")
     # Suite results belong to the policy, which a re-export does not change: the dataset's
     # (when it was evaluated there), else those an earlier export already holds.
     for suite in (run / "suite", dest / "suite"):
