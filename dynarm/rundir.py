@@ -367,13 +367,22 @@ def write_commit(run_dir: Path) -> None:
     _atomic(Path(run_dir) / "commit.txt", lambda p: p.write_text(source_commit() + "\n"))
 
 
+def started_commit(run_dir: Path) -> str:
+    """The commit ``<run>/commit.txt`` says the run started on ("" without one)."""
+    path = Path(run_dir) / "commit.txt"
+    return path.read_text().strip() if path.is_file() else ""
+
+
+def evaluated(run_dir: Path) -> bool:
+    """Whether the run's evaluation finished: ``dynarm.evaluate`` writes ``eval/results.json`` after its last trial."""
+    return (Path(run_dir) / "eval" / "results.json").is_file()
+
+
 def record_resume(run_dir: Path, episode: int) -> str | None:
     """Append ``episode <e>: <commit>`` to ``<run>/resumed.txt``: the commit each resume runs on, beside
     ``commit.txt``'s commit it started on. Returns a note when the two differ (new code goes on with the run)."""
     run_dir = Path(run_dir)
-    now = source_commit()
-    start = run_dir / "commit.txt"
-    started = start.read_text().strip() if start.is_file() else "unknown"
+    now, started = source_commit(), started_commit(run_dir) or "unknown"
     with open(run_dir / "resumed.txt", "a") as f:
         f.write(f"episode {episode}: {now}\n")
     if now == started:

@@ -146,7 +146,7 @@ def finished(c: dict) -> bool:
     if not (run_dir / "config.yaml").is_file() or not (run_dir / "checkpoints" / "final_agent.pt").is_file():
         return False
     _check_same_config(run_dir, c)
-    return (run_dir / "eval" / "results.json").is_file() or not evaluates_at_end(c)
+    return rundir.evaluated(run_dir) or not evaluates_at_end(c)
 
 
 def evaluates_at_end(c: dict) -> bool:

@@ -77,7 +77,7 @@ def export_run(run: Path, out: Path, commit: str, *, force: bool = False) -> Pat
     if not agent_path.is_file():
         raise rundir.RunDirError(f"{run} has not finished training (no checkpoints/final_agent.pt)")
     recorded = sorted((run / "mcap").glob("eval-*.mcap"))
-    if recorded and not (run / "eval" / "results.json").is_file():  # evaluate stopped before writing its results
+    if recorded and not rundir.evaluated(run):  # evaluate stopped before writing its results
         raise rundir.RunDirError(f"{run}: its evaluation did not finish ({recorded[-1].name}, no eval/results.json); "
                                  f"python -m dynarm.evaluate {run} --force evaluates it again")
     dest = Path(out) / run.name
@@ -128,8 +128,7 @@ def run_commit(run: Path, given: str | None) -> str:
     """The commit to record: ``given``, else the run's own ``commit.txt`` (written when it started)."""
     if given:
         return given
-    path = Path(run) / "commit.txt"
-    recorded = path.read_text().strip() if path.is_file() else ""
+    recorded = rundir.started_commit(run)
     if not recorded or recorded == "unknown" or recorded.endswith("-dirty"):
         why = "has no commit.txt" if not recorded else f"was started on {recorded}"
         raise rundir.RunDirError(f"{run} {why}; pass --commit SHA (the commit it ran on)")
@@ -150,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     failed = 0
     for run in a.runs:
-        if a.skip_existing and ((a.out / run.name).exists() or not (run / "eval" / "results.json").is_file()):
+        if a.skip_existing and ((a.out / run.name).exists() or not rundir.evaluated(run)):
             print(f"skipped {run} ({'exported already' if (a.out / run.name).exists() else 'not finished'})")
             continue
         try:
