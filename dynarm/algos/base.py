@@ -20,19 +20,11 @@ import torch.nn as nn
 
 from dynarm.records import ALGO_METRICS
 
+from .adam import Adam
 from .nets import EnsembleMLP
 
 
-def adam(params, lr: float) -> torch.optim.Adam:
-    """Adam, fused into one kernel where this PyTorch supports it for the params' device, else foreach."""
-    params = list(params)
-    try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
-    except (RuntimeError, ValueError, TypeError):
-        return torch.optim.Adam(params, lr=lr, foreach=True)
-
-
-def step(opt: torch.optim.Optimizer, loss: torch.Tensor, params: list[torch.Tensor]) -> None:
+def step(opt: Adam, loss: torch.Tensor, params: list[torch.Tensor]) -> None:
     """One step of ``opt`` down ``loss``'s gradient, computed by autograd for ``params`` only (the
     actor's loss computes none for the critics' weights); the optimizer's other parameters (agents
     of a group not updated now) get none, so Adam leaves them and their moments as they are."""
@@ -51,14 +43,14 @@ def polyak(targets: list[nn.Module], nets: list[nn.Module], tau: float) -> None:
     torch._foreach_lerp_([p for t in targets for p in t.parameters()], [p for n in nets for p in n.parameters()], tau)
 
 
-def joint(opts: list[torch.optim.Optimizer]) -> torch.optim.Optimizer:
+def joint(opts: list[Adam]) -> Adam:
     """One Adam over the parameters of ``opts`` (one per agent, of one learning rate) whose
     per-parameter state is theirs (the same dicts), so one step updates every agent and each
     agent's own optimizer still saves and shows its state. Adam's update is elementwise, per
     parameter tensor: each agent's numbers are those its own optimizer would compute."""
     if len(opts) == 1:
         return opts[0]
-    one = adam([p for o in opts for p in o.param_groups[0]["params"]], opts[0].param_groups[0]["lr"])
+    one = Adam([p for o in opts for p in o.param_groups[0]["params"]], opts[0].param_groups[0]["lr"])
     for o in opts:
         for p in o.param_groups[0]["params"]:
             one.state[p] = o.state[p]  # (a defaultdict: creates the agent's empty state dict if new)
@@ -94,9 +86,9 @@ class Agent:
         self._metric_sum = torch.zeros(len(ALGO_METRICS), dtype=torch.float64, device=self.device)
         self._metric_count = [0] * len(ALGO_METRICS)
 
-    def init_optimizers(self, **make: Callable[[], torch.optim.Optimizer | None]) -> None:
-        """Each named optimizer from its thunk, or None in an agent built only to act: building an
-        optimizer imports torch._dynamo, seconds of an evaluation's start-up that acting never uses."""
+    def init_optimizers(self, **make: Callable[[], Adam | None]) -> None:
+        """Each named optimizer from its thunk, or None in an agent built only to act (which never
+        reads or saves an optimizer's state)."""
         for name, build in make.items():
             setattr(self, name, build() if self.learner else None)
 

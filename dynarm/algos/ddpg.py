@@ -39,7 +39,8 @@ import torch
 
 from dynarm.config import DDPGConfig
 
-from .base import Agent, adam, frozen_copy, polyak
+from .adam import Adam
+from .base import Agent, frozen_copy, polyak
 from .nets import EnsembleMLP, Stack
 
 
@@ -54,8 +55,8 @@ class DDPG(Agent):
                                         EnsembleMLP(2 if cfg.twin_critics else 1, (obs_dim + act_dim, *cfg.hidden, 1),
                                                     layer_norm=cfg.critic_layer_norm))
         self.actor_target, self.q_target = frozen_copy(self.actor), frozen_copy(self.q)
-        self.init_optimizers(actor_opt=lambda: adam(self.actor.parameters(), cfg.actor_lr),
-                             q_opt=lambda: adam(self.q.parameters(), cfg.critic_lr))
+        self.init_optimizers(actor_opt=lambda: Adam(self.actor.parameters(), cfg.actor_lr),
+                             q_opt=lambda: Adam(self.q.parameters(), cfg.critic_lr))
 
     def policy(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
         action = torch.tanh(self.actor(obs)[0])

@@ -38,7 +38,8 @@ import torch.nn.functional as F
 
 from dynarm.config import SACConfig
 
-from .base import Agent, adam, frozen_copy, polyak
+from .adam import Adam
+from .base import Agent, frozen_copy, polyak
 from .nets import EnsembleMLP, Stack
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -75,9 +76,9 @@ class SAC(Agent):
         # Temperature: optimise log(alpha) so alpha stays positive.
         self.target_entropy = float(-act_dim if cfg.target_entropy is None else cfg.target_entropy)
         self.log_alpha = torch.tensor(math.log(cfg.init_alpha), device=self.device, requires_grad=cfg.autotune)
-        self.init_optimizers(actor_opt=lambda: adam(self.actor.parameters(), cfg.actor_lr),
-                             q_opt=lambda: adam(self.q.parameters(), cfg.critic_lr),
-                             alpha_opt=lambda: adam([self.log_alpha], cfg.alpha_lr) if cfg.autotune else None)
+        self.init_optimizers(actor_opt=lambda: Adam(self.actor.parameters(), cfg.actor_lr),
+                             q_opt=lambda: Adam(self.q.parameters(), cfg.critic_lr),
+                             alpha_opt=lambda: Adam([self.log_alpha], cfg.alpha_lr) if cfg.autotune else None)
 
     @property
     def alpha(self) -> float:

@@ -1,0 +1,114 @@
+"""dynarm.algos.adam.Adam against torch.optim.Adam: the same numbers, state dicts that load either
+way, and no torch._dynamo import (the reason it exists)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from dynarm.algos import ReplayBuffer, make_algo
+from dynarm.algos.adam import Adam
+
+from test_algos import ACT_DIM, OBS_DIM, SMALL, params_equal, run_steps
+
+SHAPES = [(5, 3), (3,), (2, 4, 4), ()]
+
+
+def make_params(seed: int = 0) -> list[torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return [torch.randn(s, generator=g).requires_grad_() for s in SHAPES]
+
+
+def set_grads(params: list[torch.Tensor], step: int) -> None:
+    """Gradients from a fixed generator; on odd steps the second parameter has none (as an agent
+    not updated in a group's step), so its moments and step count must stay."""
+    g = torch.Generator().manual_seed(100 + step)
+    for i, p in enumerate(params):
+        p.grad = None if (i == 1 and step % 2) else torch.randn(p.shape, generator=g)
+
+
+def torch_adam(params, lr, **kw):
+    return torch.optim.Adam(params, lr=lr, **kw)
+
+
+@pytest.mark.parametrize("lr", [3e-4, 1e-2])
+def test_steps_are_torch_optims_fused_adam_bit_for_bit(lr):
+    ours, ref = make_params(), make_params()
+    opt, ref_opt = Adam(ours, lr), torch_adam(ref, lr, fused=True)
+    for step in range(7):
+        set_grads(ours, step), set_grads(ref, step)
+        opt.step(), ref_opt.step()
+        assert all(torch.equal(a, b) for a, b in zip(ours, ref)), step
+    for a, b in zip(ours, ref):
+        sa, sb = opt.state[a], ref_opt.state[b]
+        assert sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert float(opt.state[ours[1]]["step"]) == 4 and float(opt.state[ours[0]]["step"]) == 7
+
+
+@pytest.mark.parametrize("ref_kw", [{"fused": True}, {"foreach": True}, {"foreach": False}])
+def test_state_dicts_load_either_way(ref_kw):
+    # torch.optim's state dict into ours (checkpoints written before this class), and ours into torch.optim's.
+    a, b = make_params(), make_params()
+    opt_a, opt_b = torch_adam(a, 1e-3, **ref_kw), Adam(b, 1e-3)
+    for step in range(3):
+        set_grads(a, step), set_grads(b, step)
+        opt_a.step(), opt_b.step()
+    mine_from_torch, torch_from_mine = Adam(a, 1e-3), torch_adam(b, 1e-3, fused=True)
+    mine_from_torch.load_state_dict(opt_a.state_dict())
+    torch_from_mine.load_state_dict(opt_b.state_dict())
+    assert mine_from_torch.param_groups[0]["lr"] == 1e-3 and torch_from_mine.param_groups[0]["fused"] is True
+    for p in a:
+        assert {k: float(v) if k == "step" else v.shape for k, v in mine_from_torch.state[p].items()} == \
+               {k: float(v) if k == "step" else v.shape for k, v in opt_a.state[p].items()}
+    # Both continue as the optimizer they were saved from would: b's pair bit for bit (both fused).
+    c = [p.detach().clone().requires_grad_() for p in b]
+    opt_c = Adam(c, 1e-3)
+    opt_c.load_state_dict(opt_b.state_dict())
+    for step in range(3, 6):
+        set_grads(b, step), set_grads(c, step)
+        torch_from_mine.step(), opt_c.step()
+        assert all(torch.equal(x, y) for x, y in zip(b, c))
+
+
+def test_load_refuses_another_optimizers_shape():
+    opt = Adam(make_params(), 1e-3)
+    other = Adam(make_params()[:2], 1e-3)
+    with pytest.raises(ValueError, match="parameters per group"):
+        other.load_state_dict(opt.state_dict())
+    amsgrad = torch_adam(make_params(), 1e-3, amsgrad=True)
+    with pytest.raises(ValueError, match="amsgrad"):
+        opt.load_state_dict(amsgrad.state_dict())
+
+
+@pytest.mark.parametrize("name", ["sac", "ddpg"])
+def test_an_agent_trains_as_it_did_with_torch_optim(monkeypatch, name):
+    # The agents' own updates (one optimizer each, and joint ones sharing state) with torch.optim's
+    # fused Adam swapped in: the same parameters after every step.
+    import dynarm.algos.base as base
+    import dynarm.algos.ddpg as ddpg
+    import dynarm.algos.sac as sac
+
+    ours = make_algo(name, OBS_DIM, ACT_DIM, SMALL, "cpu", 3)
+    run_steps(ours, ReplayBuffer(500, OBS_DIM, ACT_DIM), torch.Generator().manual_seed(0), 12)
+    for module in (base, sac, ddpg):
+        monkeypatch.setattr(module, "Adam", lambda params, lr: torch_adam(list(params), lr, fused=True))
+    ref = make_algo(name, OBS_DIM, ACT_DIM, SMALL, "cpu", 3)
+    assert isinstance(ref.q_opt, torch.optim.Adam)
+    run_steps(ref, ReplayBuffer(500, OBS_DIM, ACT_DIM), torch.Generator().manual_seed(0), 12)
+    assert params_equal(ours.actor, ref.actor) and params_equal(ours.q, ref.q)
+
+
+def test_a_learning_agent_never_imports_torch_dynamo():
+    # What the class is for: building and updating an agent (a short eager training run) loads no compiler.
+    code = ("import sys, torch; from dynarm.algos import make_algo; "
+            "b = dict(obs=torch.randn(8, 12), action=torch.rand(8, 6), reward=torch.randn(8), "
+            "next_obs=torch.randn(8, 12), terminated=torch.zeros(8)); "
+            "[make_algo(n, 12, 6, {'hidden': (16, 16), 'batch_size': 8}, 'cpu', 0).update(b) for n in ('sac', 'ddpg')]; "
+            "print('torch._dynamo' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).parents[1],
+                         timeout=300)
+    assert out.stdout.strip() == "False", out.stderr[-2000:]
