@@ -508,7 +508,7 @@ def _evaluate_at_end(c: dict, run_dir: Path) -> dict:
 
     # An evaluation cut short (its files, no results.json) is set aside and run again by
     # resume=auto, and by resume=true (which an interrupted one says to continue with).
-    cut_short = c["resume"] is True and not (run_dir / "eval" / "results.json").exists()
+    cut_short = c["resume"] is True and not rundir.evaluated(run_dir)
     try:
         return evaluate_run(run_dir, progress=c["progress"], force=c["resume"] == "auto" or cut_short)
     except cli.Interrupted as e:
