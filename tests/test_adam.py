@@ -28,7 +28,7 @@ def set_grads(params: list[torch.Tensor], step: int) -> None:
     not updated in a group's step), so its moments and step count must stay."""
     g = torch.Generator().manual_seed(100 + step)
     for i, p in enumerate(params):
-        p.grad = None if (i == 1 and step % 2) else torch.randn(p.shape, generator=g)
+        p.grad = None if (i == 1 and step % 2) else torch.randn(p.shape, generator=g).to(p.device)
 
 
 def torch_adam(params, lr, **kw):
@@ -112,3 +112,15 @@ def test_a_learning_agent_never_imports_torch_dynamo():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).parents[1],
                          timeout=300)
     assert out.stdout.strip() == "False", out.stderr[-2000:]
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_steps_are_torch_optims_fused_adam_bit_for_bit():
+    ours, ref = [p.detach().cuda().requires_grad_() for p in make_params()], [p.detach().cuda().requires_grad_()
+                                                                              for p in make_params()]
+    opt, ref_opt = Adam(ours, 3e-4), torch_adam(ref, 3e-4, fused=True)
+    for step in range(5):
+        set_grads(ours, step), set_grads(ref, step)
+        opt.step(), ref_opt.step()
+        assert all(torch.equal(a, b) for a, b in zip(ours, ref)), step
+    assert opt.state[ours[0]]["step"].device.type == "cuda"

@@ -24,7 +24,7 @@ step() {  # step NAME SECONDS COMMAND...: run COMMAND with a time limit, its out
   status[$name]="rc $rc, $((SECONDS - t0)) s"
 }
 
-step cuda-tests 120 python -m pytest -q -rs tests/test_algos.py -k cuda
+step cuda-tests 120 python -m pytest -q -rs tests/test_algos.py tests/test_adam.py -k cuda
 for n in 1 256 1024; do
   step "env-$n" 90 python -m dynarm.bench env --backend physx_cuda --num-envs "$n" --steps 300
 done
