@@ -399,6 +399,25 @@ def products_floor_ms(threads: int, reps: int = 200) -> float:
     return (time.perf_counter() - t0) / reps * 1e3
 
 
+def adam_step_ms(threads: int, rounds: int = 7, calls: int = 200) -> dict[str, float]:
+    """Milliseconds per optimizer step over an improved SAC agent's critics' parameters: torch.optim's fused
+    Adam beside dynarm.algos.adam.Adam (the same kernel, which tests/test_adam.py checks bit for bit), alternating."""
+    from dynarm.algos import make_algo
+    from dynarm.algos.adam import Adam
+
+    torch.set_num_threads(threads)
+    critics = list(make_algo("sac", 12, 6, {}, "cpu", 0).q.parameters())
+
+    def stepper(build):
+        params = [p.detach().clone().requires_grad_() for p in critics]
+        for p in params:
+            p.grad = torch.full_like(p, 1e-3)
+        return build(params).step
+
+    return interleaved_ms({"torch.optim": stepper(lambda ps: torch.optim.Adam(ps, lr=3e-4, fused=True)),
+                           "dynarm": stepper(lambda ps: Adam(ps, 3e-4))}, rounds, calls)
+
+
 # ---------------------------------------------------------------------------- train
 # Average episode length of a full improved-SAC run, for the projection: the learning check's
 # DynArmEnv1 seeds 0 and 1 ran 230,325 and 235,763 env steps in 5,000 episodes.
@@ -594,6 +613,10 @@ def main(argv: list[str] | None = None) -> int:
             ms = products_floor_ms(t)
             print(f"floor, {t} thread(s): {SAC_PRODUCTS} products {HIDDEN}x{HIDDEN}x{BATCH} alone take "
                   f"{ms:.2f} ms = {1e3 / ms:.0f} SAC updates/s at most")
+        for t in a.threads:
+            adam = adam_step_ms(t)
+            print(f"Adam step over the SAC critics' parameters, {t} thread(s): torch.optim {adam['torch.optim']:.3f} ms, "
+                  f"dynarm.algos.adam {adam['dynarm']:.3f} ms")
         return 0
     if a.what == "train" and a.agents:
         print(f"{a.task}, {a.episodes} episodes of improved SAC per agent, updates_per_step 1, learning_starts "

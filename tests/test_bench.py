@@ -43,6 +43,13 @@ def test_bench_env_prints_rates_and_their_ratio():
     assert re.search(r"ratio DynArmEnv2 / Empty-v1 = [\d.]+ compiled, [\d.]+ eager", p.stdout)
 
 
+def test_bench_adam_step_times_torch_optims_and_ours():
+    from dynarm.bench import adam_step_ms
+
+    ms = adam_step_ms(1, rounds=1, calls=2)
+    assert set(ms) == {"torch.optim", "dynarm"} and all(v > 0 for v in ms.values())
+
+
 def test_bench_startup_prints_cold_and_warm_seconds_to_the_first_step():
     # One short training run (eager at one episode: no compile wait), cold then warm.
     p = bench("startup", "--commands", "train", "--episodes", "1")
