@@ -3,6 +3,7 @@ way, and no torch._dynamo import (the reason it exists)."""
 
 from __future__ import annotations
 
+import copy
 import subprocess
 import sys
 from pathlib import Path
@@ -51,27 +52,31 @@ def test_steps_are_torch_optims_fused_adam_bit_for_bit(lr):
 
 @pytest.mark.parametrize("ref_kw", [{"fused": True}, {"foreach": True}, {"foreach": False}])
 def test_state_dicts_load_either_way(ref_kw):
-    # torch.optim's state dict into ours (checkpoints written before this class), and ours into torch.optim's.
-    a, b = make_params(), make_params()
-    opt_a, opt_b = torch_adam(a, 1e-3, **ref_kw), Adam(b, 1e-3)
-    for step in range(3):
-        set_grads(a, step), set_grads(b, step)
-        opt_a.step(), opt_b.step()
-    mine_from_torch, torch_from_mine = Adam(a, 1e-3), torch_adam(b, 1e-3, fused=True)
-    mine_from_torch.load_state_dict(opt_a.state_dict())
-    torch_from_mine.load_state_dict(opt_b.state_dict())
-    assert mine_from_torch.param_groups[0]["lr"] == 1e-3 and torch_from_mine.param_groups[0]["fused"] is True
-    for p in a:
-        assert {k: float(v) if k == "step" else v.shape for k, v in mine_from_torch.state[p].items()} == \
-               {k: float(v) if k == "step" else v.shape for k, v in opt_a.state[p].items()}
-    # Both continue as the optimizer they were saved from would: b's pair bit for bit (both fused).
-    c = [p.detach().clone().requires_grad_() for p in b]
-    opt_c = Adam(c, 1e-3)
-    opt_c.load_state_dict(opt_b.state_dict())
-    for step in range(3, 6):
-        set_grads(b, step), set_grads(c, step)
-        torch_from_mine.step(), opt_c.step()
-        assert all(torch.equal(x, y) for x, y in zip(b, c))
+    # torch.optim's state dict into ours (checkpoints written before this class), and ours into torch.optim's:
+    # each loaded into an optimizer over copies of the parameters, which then steps as the saved one does.
+    cases = [(lambda ps: torch_adam(ps, 1e-3, **ref_kw), lambda ps: Adam(ps, 1e-3)),
+             (lambda ps: Adam(ps, 1e-3), lambda ps: torch_adam(ps, 1e-3, fused=True))]
+    for build_saved, build_loaded in cases:
+        params = make_params()
+        saved = build_saved(params)
+        for step in range(3):
+            set_grads(params, step)
+            saved.step()
+        copies = [p.detach().clone().requires_grad_() for p in params]
+        loaded = build_loaded(copies)
+        # a deep copy, as from a checkpoint file: torch.optim's load keeps the saved tensors where it can
+        loaded.load_state_dict(copy.deepcopy(saved.state_dict()))
+        assert loaded.param_groups[0]["lr"] == 1e-3
+        for p, c in zip(params, copies):
+            mine, theirs = loaded.state[c], saved.state[p]
+            assert mine.keys() == theirs.keys() and all(torch.equal(mine[k].float(), theirs[k].float()) for k in mine)
+        exact = isinstance(saved, Adam) or ref_kw.get("fused")  # foreach's arithmetic differs from the fused kernel's
+        for step in range(3, 6):
+            set_grads(params, step), set_grads(copies, step)
+            saved.step(), loaded.step()
+            same = all(torch.equal(x, y) for x, y in zip(params, copies))
+            close = all(torch.allclose(x, y, rtol=0, atol=1e-6) for x, y in zip(params, copies))
+            assert same if exact else close, (type(saved).__name__, step)
 
 
 def test_load_refuses_another_optimizers_shape():
