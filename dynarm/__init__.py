@@ -10,6 +10,10 @@ import warnings
 import gymnasium as gym
 from gymnasium.envs.registration import WrapperSpec
 
+from dynarm import startup
+
+startup.defer()  # in `python -m dynarm.<command>`, no garbage collection until the command runs (dynarm/startup.py)
+
 # SAPIEN warns at import that no system Vulkan exists; dynarm never renders unless a device is present.
 warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
 

@@ -29,6 +29,8 @@ import traceback
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 
+from dynarm import startup
+
 OK = 0
 FAILED = 1
 BAD_INPUT = 2
@@ -177,6 +179,7 @@ def run(main: Callable[[], int | None], argv: Sequence[str] | None = None, *,
     SIGTERM, raised as :class:`Terminated` while ``main`` runs) an :class:`Interrupted`'s own line
     and status, else ``on_interrupt()``; a ``SystemExit`` (a usage error, ``--help``) gives its
     status. ``argv`` (``sys.argv[1:]`` when None) is only read for ``--debug``."""
+    startup.resume()  # the collector, off while the command's modules were imported (dynarm/startup.py)
     debug = debug_requested(argv)
     try:
         with sigterm_interrupts():

@@ -13,6 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from dynarm import startup
+
 from .rerun_files import INCOMPATIBLE, may_be_a_recording
 
 
@@ -29,4 +31,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    startup.resume()  # not run by dynarm.cli.run: turn the collector back on here (dynarm/startup.py)
     sys.exit(main())

@@ -36,6 +36,7 @@ from mcap.records import Channel, Footer, Header, Metadata, Message, Schema
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
+from dynarm import startup
 from dynarm.recording import SCHEMA_NAMES
 from dynarm.scene_msgs import scene_task_config
 from .mcap_file import polars_schema
@@ -227,4 +228,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    startup.resume()  # not run by dynarm.cli.run: turn the collector back on here (dynarm/startup.py)
     sys.exit(main())

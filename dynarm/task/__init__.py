@@ -15,7 +15,7 @@ import importlib.util
 import sys
 from typing import TYPE_CHECKING
 
-from dynarm import TASK_IDS
+from dynarm import TASK_IDS, startup
 from dynarm.config import ConfigError
 
 if TYPE_CHECKING:
@@ -54,6 +54,8 @@ def make_env(task: str, *, num_envs: int = 1, sim_backend: str = "physx_cpu", ta
     # ManiSkill's controllers import pytorch_kinematics, whose IK module imports pyplot for its
     # plots: about a quarter of ManiSkill's import time, for a module no env uses.
     _import_on_first_use("matplotlib.pyplot")
+    with startup.imports():  # ManiSkill's import, without garbage collections walking it (dynarm/startup.py)
+        importlib.import_module("dynarm.task.env")
     if task_config is not None:
         overrides["task_config"] = task_config
     env = gym.make(TASK_IDS[task], num_envs=num_envs, sim_backend=sim_backend, render_backend="none", **overrides)
