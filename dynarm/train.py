@@ -444,7 +444,9 @@ def _end(r: _Run, t0: float) -> dict:
                  seconds=el, env_steps_per_s=(r.global_step - r.steps_at_start) / max(el - r.t_updates, 1e-9),
                  updates_per_s=(r.updates - r.updates_at_start) / max(r.t_updates, 1e-9))
     n_recent = max(len(r.recent), 1)
-    print(f"trained {r.episodes_done} episodes ({r.global_step} env steps, {r.updates} updates) in {el:.0f} s: "
+    # a resumed run's seconds: its training time in all (what its records' wall_time says), and this process's
+    took = f"{el:.0f} s" if not r.wall_offset else f"{r.wall_offset + el:.0f} s in all ({el:.0f} s in this process)"
+    print(f"trained {r.episodes_done} episodes ({r.global_step} env steps, {r.updates} updates) in {took}: "
           f"env {stats['env_steps_per_s']:.0f} steps/s, {stats['updates_per_s']:.0f} updates/s; last {len(r.recent)} "
           f"episodes {sum(e['success'] for e in r.recent) / n_recent:.0%} success -> {r.c['run_dir']}")
     rundir.save_agent(Path(r.c["run_dir"]), r.agent)

@@ -223,6 +223,7 @@ def test_kill_then_resume_reproduces_the_uninterrupted_run(tmp_path):
     (cut / "commit.txt").write_text("0123abc\n")  # as if it had started on another commit
     p = train(cut_out, *args, "resume=true")
     assert "started on 0123abc and goes on from episode " in p.stderr  # the code it goes on with is said ...
+    assert re.search(r"trained \d+ episodes \(.*\) in \d+ s in all \(\d+ s in this process\)", p.stdout), p.stdout
     assert re.fullmatch(rf"episode \d+: {re.escape(started)}\n", (cut / "resumed.txt").read_text())  # ... and kept
     assert any((cut / "mcap").glob("set-aside-after-checkpoint-*"))  # episodes past the checkpoint kept aside
     assert _strip_wall(train_steps(cut)) == _strip_wall(train_steps(ref))
