@@ -4,9 +4,6 @@ way, and no torch._dynamo import (the reason it exists)."""
 from __future__ import annotations
 
 import copy
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -14,7 +11,7 @@ import torch
 from dynarm.algos import ReplayBuffer, make_algo
 from dynarm.algos.adam import Adam
 
-from test_algos import ACT_DIM, OBS_DIM, SMALL, params_equal, run_steps
+from test_algos import ACT_DIM, OBS_DIM, SMALL, imports_torch_dynamo, params_equal, run_steps
 
 SHAPES = [(5, 3), (3,), (2, 4, 4), ()]
 
@@ -109,14 +106,11 @@ def test_an_agent_trains_as_it_did_with_torch_optim(monkeypatch, name):
 
 def test_a_learning_agent_never_imports_torch_dynamo():
     # What the class is for: building and updating an agent (a short eager training run) loads no compiler.
-    code = ("import sys, torch; from dynarm.algos import make_algo; "
-            "b = dict(obs=torch.randn(8, 12), action=torch.rand(8, 6), reward=torch.randn(8), "
-            "next_obs=torch.randn(8, 12), terminated=torch.zeros(8)); "
-            "[make_algo(n, 12, 6, {'hidden': (16, 16), 'batch_size': 8}, 'cpu', 0).update(b) for n in ('sac', 'ddpg')]; "
-            "print('torch._dynamo' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).parents[1],
-                         timeout=300)
-    assert out.stdout.strip() == "False", out.stderr[-2000:]
+    assert not imports_torch_dynamo(
+        "import torch; from dynarm.algos import make_algo; "
+        "b = dict(obs=torch.randn(8, 12), action=torch.rand(8, 6), reward=torch.randn(8), "
+        "next_obs=torch.randn(8, 12), terminated=torch.zeros(8)); "
+        "[make_algo(n, 12, 6, {'hidden': (16, 16), 'batch_size': 8}, 'cpu', 0).update(b) for n in ('sac', 'ddpg')]")
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")

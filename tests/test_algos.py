@@ -255,19 +255,25 @@ def test_an_agent_built_to_act_loads_a_learners_state_and_acts_the_same(name):
         actor.state_dict()
 
 
-def test_evaluating_a_run_never_imports_torch_dynamo(tmp_path):
-    # Building an optimizer imports torch._dynamo (seconds); an evaluation of a few trials, eager, needs neither.
+def imports_torch_dynamo(code: str) -> bool:
+    """Whether ``code``, run in a fresh Python from the repository root, has imported torch._dynamo (seconds
+    of start-up: torch.compile and every torch.optim optimizer import it)."""
     import subprocess
     import sys
 
-    code = ("import sys, torch; from pathlib import Path; from dynarm import rundir; from dynarm.task import obs_dim; "
-            "run = Path('results/runs/matrix/DynArmEnv2-varied-sac-improved-s0'); c = rundir.load_config(run); "
-            "a = rundir.load_agent(run, c, obs_dim(c['task']), torch.device('cpu')); "
-            "a.act(torch.zeros(1, obs_dim(c['task'])), deterministic=True); "
-            "print('torch._dynamo' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).parents[1],
-                         timeout=300)
-    assert out.stdout.strip() == "False", out.stderr[-2000:]
+    out = subprocess.run([sys.executable, "-c", f"import sys\n{code}\nprint('torch._dynamo' in sys.modules)"],
+                         capture_output=True, text=True, cwd=Path(__file__).parents[1], timeout=300)
+    assert out.stdout.strip() in ("True", "False"), out.stderr[-2000:]
+    return out.stdout.strip() == "True"
+
+
+def test_evaluating_a_run_never_imports_torch_dynamo(tmp_path):
+    # An evaluation of a few trials runs eagerly and builds no optimizer: it needs no compiler.
+    assert not imports_torch_dynamo(
+        "import torch; from pathlib import Path; from dynarm import rundir; from dynarm.task import obs_dim; "
+        "run = Path('results/runs/matrix/DynArmEnv2-varied-sac-improved-s0'); c = rundir.load_config(run); "
+        "a = rundir.load_agent(run, c, obs_dim(c['task']), torch.device('cpu')); "
+        "a.act(torch.zeros(1, obs_dim(c['task'])), deterministic=True)")
 
 
 @pytest.mark.parametrize("layer_norm", [False, True])
